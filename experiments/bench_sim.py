@@ -1,0 +1,88 @@
+"""Env loop vs MuJoCo Warp physics alone, per task and batch size, measured in the same run.
+
+physics-only: frame_skip x mjw.step captured in one CUDA graph and replayed (as mujoco_warp's
+testspeed does), random fixed controls. env loop: OrsoEnv.step with uniform random actions, i.e.
+physics + observations + task metric + human reward + termination + masked auto-reset.
+Both are reported in world-steps/s (env-steps/s x frame_skip) and as a ratio.
+
+    python experiments/bench_sim.py                     # cartpole, ant, humanoid at 1024/4096/8192
+    python experiments/bench_sim.py --tasks humanoid --worlds 4096 --steps 200
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import torch
+import tyro
+import warp as wp
+
+from orso_warp.candidates import load_candidate_file
+from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
+from orso_warp.sim import BatchedSim, load_mjcf
+from orso_warp.task import get_task
+
+
+@dataclass
+class Args:
+    tasks: list[str] = field(default_factory=lambda: ["cartpole", "ant", "humanoid"])
+    worlds: list[int] = field(default_factory=lambda: [1024, 4096, 8192])
+    steps: int = 200
+    """Control steps timed per measurement (after warm-up)."""
+    warmup: int = 20
+    device: str | None = None
+
+
+def _sync(dev: torch.device) -> None:
+    if dev.type == "cuda":
+        torch.cuda.synchronize(dev)
+
+
+def physics_only(task, n: int, steps: int, warmup: int, device: str | None) -> float:
+    sim = BatchedSim(load_mjcf(task.mjcf, task.physics), n, device, frame_skip=task.frame_skip,
+                     nconmax=task.nconmax, njmax=task.njmax)
+    sim.ctrl.copy_((torch.rand_like(sim.ctrl) * 2 - 1) * 0.5)
+    for _ in range(warmup):
+        sim.step()
+    _sync(sim.device)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        sim.step()
+    _sync(sim.device)
+    return n * steps * task.frame_skip / (time.perf_counter() - t0)
+
+
+def env_loop(task, n: int, steps: int, warmup: int, device: str | None) -> tuple[float, int]:
+    env = OrsoEnv(task, EnvConfig(num_envs=n, device=device))
+    human = load_candidate_file(task.human_reward)
+    env.set_reward_slots([RewardSlot(slice(0, n), human.fn, "human")])
+    actions = torch.empty(n, env.num_actions, device=env.device)
+    for _ in range(warmup):
+        env.step(actions.uniform_(-1, 1))
+    _sync(env.device)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        env.step(actions.uniform_(-1, 1))
+    _sync(env.device)
+    dt = time.perf_counter() - t0
+    return n * steps * task.frame_skip / dt, int(env.unstable_count)
+
+
+def main(args: Args) -> None:
+    dev = "cuda" if args.device is None and wp.get_cuda_device_count() > 0 else (args.device or "cpu")
+    name = torch.cuda.get_device_name() if dev.startswith("cuda") else "CPU"
+    print(f"device: {name}  date: {time.strftime('%Y-%m-%d')}  steps: {args.steps}")
+    print("| task | worlds | frame_skip | physics-only world-steps/s | env loop world-steps/s | ratio | unstable |")
+    print("|---|---|---|---|---|---|---|")
+    for tname in args.tasks:
+        task = get_task(tname)
+        for n in args.worlds:
+            phys = physics_only(task, n, args.steps, args.warmup, dev)
+            envr, unstable = env_loop(task, n, args.steps, args.warmup, dev)
+            print(f"| {tname} | {n} | {task.frame_skip} | {phys / 1e6:.3f} M | {envr / 1e6:.3f} M | "
+                  f"{envr / phys:.2f} | {unstable} |", flush=True)
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))

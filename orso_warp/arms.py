@@ -1,0 +1,220 @@
+"""The arm bank: K independent PPO learners that share one batched simulator.
+
+Arm k (one per reward candidate) acts on a contiguous block of env slots, ``slices[k]``, or on
+none. The ORSO loop only talks to this interface, so a batched implementation
+(``orso_warp.batched_bank``) can replace the stock rsl-rl learners (``StockArmBank``) without
+touching the loop or the selectors.
+
+One PPO iteration, exactly as rsl-rl's runner does it::
+
+    bank.set_allocation(slices)                 # between selection steps only
+    with torch.inference_mode():
+        for _ in range(num_steps_per_env):
+            actions = bank.act(obs)              # (num_envs, num_actions)
+            obs, rew, dones, extras = env.step(actions)
+            bank.process_env_step(obs, rew, dones, extras)
+        bank.compute_returns(obs)
+    losses = bank.update()                      # {arm: {"value": .., "surrogate": .., ...}}
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import io
+from abc import ABC, abstractmethod
+from dataclasses import asdict, dataclass
+from types import SimpleNamespace
+
+import torch
+from rsl_rl.algorithms import PPO
+from rsl_rl.storage import RolloutStorage
+from tensordict import TensorDict
+
+
+@dataclass
+class PPOConfig:
+    """rsl-rl 5.x PPO hyper-parameters shared by every arm (one full training = ``n_iters``)."""
+
+    num_steps_per_env: int = 24
+    """Rollout length per PPO iteration."""
+    hidden_dims: tuple[int, ...] = (256, 128, 128)
+    """Actor and critic MLP hidden sizes."""
+    activation: str = "elu"
+    init_noise_std: float = 1.0
+    obs_normalization: bool = True
+    """Per-arm empirical observation normaliser (rsl-rl's EmpiricalNormalization)."""
+    learning_rate: float = 1e-3
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    clip_param: float = 0.2
+    gamma: float = 0.99
+    lam: float = 0.95
+    value_loss_coef: float = 1.0
+    entropy_coef: float = 0.0
+    max_grad_norm: float = 1.0
+    schedule: str = "adaptive"
+    desired_kl: float = 0.01
+
+    def rsl_rl_cfg(self) -> dict:
+        """The rsl-rl 5.x train config dict this dataclass stands for."""
+        model = {
+            "class_name": "MLPModel",
+            "hidden_dims": list(self.hidden_dims),
+            "activation": self.activation,
+            "obs_normalization": self.obs_normalization,
+        }
+        return {
+            "num_steps_per_env": self.num_steps_per_env,
+            "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
+            "multi_gpu": None,
+            "algorithm": {
+                "class_name": "PPO",
+                "learning_rate": self.learning_rate,
+                "num_learning_epochs": self.num_learning_epochs,
+                "num_mini_batches": self.num_mini_batches,
+                "clip_param": self.clip_param,
+                "gamma": self.gamma,
+                "lam": self.lam,
+                "value_loss_coef": self.value_loss_coef,
+                "entropy_coef": self.entropy_coef,
+                "max_grad_norm": self.max_grad_norm,
+                "schedule": self.schedule,
+                "desired_kl": self.desired_kl,
+            },
+            "actor": {
+                **model,
+                "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": self.init_noise_std},
+            },
+            "critic": copy.deepcopy(model),
+        }
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class ArmBank(ABC):
+    """K PPO learners on slot blocks of one env batch. ``slices[k]`` is arm k's block or None."""
+
+    num_arms: int
+    num_envs: int
+    num_actions: int
+    slices: list[slice | None]
+
+    @abstractmethod
+    def set_allocation(self, slices: list[slice | None]) -> None:
+        """Give arm k the env slots ``slices[k]`` (None: no slots). Called between PPO iterations."""
+
+    @abstractmethod
+    def act(self, obs: TensorDict) -> torch.Tensor:
+        """Sample actions (num_envs, num_actions) for every slot from the arm that owns it."""
+
+    @abstractmethod
+    def process_env_step(self, obs: TensorDict, rewards: torch.Tensor, dones: torch.Tensor, extras: dict) -> None:
+        """Record one env step (rewards (num_envs,), dones (num_envs,)) for the arms with slots."""
+
+    @abstractmethod
+    def compute_returns(self, obs: TensorDict) -> None:
+        """Bootstrap and compute GAE returns for the arms with slots."""
+
+    @abstractmethod
+    def update(self) -> dict[int, dict[str, float]]:
+        """One PPO update of every arm with slots; returns per-arm mean losses and learning rate."""
+
+    @abstractmethod
+    def act_inference(self, obs: TensorDict, arm: int) -> torch.Tensor:
+        """Deterministic actions of arm ``arm`` for all rows of ``obs``."""
+
+    @abstractmethod
+    def arm_state_dict(self, arm: int) -> dict:
+        """rsl-rl checkpoint dict of one arm: actor/critic/optimizer state dicts (+ learning rate)."""
+
+    @abstractmethod
+    def load_arm_state_dict(self, arm: int, state: dict) -> None:
+        """Inverse of ``arm_state_dict``."""
+
+    def active_arms(self) -> list[int]:
+        return [k for k, s in enumerate(self.slices) if s is not None]
+
+
+def _quiet(fn, *args, **kwargs):
+    """rsl-rl prints each model it builds; K arms would flood the console."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        return fn(*args, **kwargs)
+
+
+class StockArmBank(ArmBank):
+    """The reference bank: one unmodified rsl-rl ``PPO`` per arm, each stepping its own slot slice.
+
+    Correct and simple, but every learner is launch-bound, so K learners cost ~K times one.
+    """
+
+    def __init__(self, num_arms: int, obs: TensorDict, num_actions: int, cfg: PPOConfig, device: str | torch.device):
+        self.num_arms = num_arms
+        self.num_envs = obs.batch_size[0]
+        self.num_actions = num_actions
+        self.cfg = cfg
+        self.device = str(device)
+        self._obs_template = obs[:1].clone()
+        self.learners: list[PPO] = []
+        for _ in range(num_arms):
+            env_stub = SimpleNamespace(num_envs=self.num_envs, num_actions=num_actions)
+            self.learners.append(_quiet(PPO.construct_algorithm, obs, env_stub, cfg.rsl_rl_cfg(), self.device))
+        self.slices = [None] * num_arms
+        self._actions = torch.zeros(self.num_envs, num_actions, device=self.device)
+
+    def set_allocation(self, slices: list[slice | None]) -> None:
+        assert len(slices) == self.num_arms
+        for k, sl in enumerate(slices):
+            if sl is None:
+                continue
+            n = sl.stop - sl.start
+            st = self.learners[k].storage
+            if st.num_envs != n:  # storage is preallocated per slot count
+                obs = self._obs_template.expand(n).clone()
+                self.learners[k].storage = RolloutStorage(
+                    "rl", n, self.cfg.num_steps_per_env, obs, [self.num_actions], self.device
+                )
+        self.slices = list(slices)
+
+    def act(self, obs: TensorDict) -> torch.Tensor:
+        for k in self.active_arms():
+            sl = self.slices[k]
+            self._actions[sl] = self.learners[k].act(obs[sl])
+        return self._actions
+
+    def process_env_step(self, obs: TensorDict, rewards: torch.Tensor, dones: torch.Tensor, extras: dict) -> None:
+        for k in self.active_arms():
+            sl = self.slices[k]
+            sub = {"time_outs": extras["time_outs"][sl]} if "time_outs" in extras else {}
+            self.learners[k].process_env_step(obs[sl], rewards[sl], dones[sl], sub)
+
+    def compute_returns(self, obs: TensorDict) -> None:
+        for k in self.active_arms():
+            self.learners[k].compute_returns(obs[self.slices[k]])
+
+    def update(self) -> dict[int, dict[str, float]]:
+        out = {}
+        for k in self.active_arms():
+            losses = self.learners[k].update()
+            losses["learning_rate"] = self.learners[k].learning_rate
+            out[k] = losses
+        return out
+
+    def act_inference(self, obs: TensorDict, arm: int) -> torch.Tensor:
+        return self.learners[arm].actor(obs, stochastic_output=False)
+
+    def arm_state_dict(self, arm: int) -> dict:
+        d = self.learners[arm].save()
+        d["learning_rate"] = self.learners[arm].learning_rate
+        return d
+
+    def load_arm_state_dict(self, arm: int, state: dict) -> None:
+        self.learners[arm].load(state, None, strict=True)
+        self.learners[arm].learning_rate = state.get("learning_rate", self.learners[arm].learning_rate)
+
+    def policy(self, arm: int) -> torch.nn.Module:
+        return self.learners[arm].get_policy()
+
+
+__all__ = ["ArmBank", "PPOConfig", "StockArmBank"]

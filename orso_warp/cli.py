@@ -1,0 +1,156 @@
+"""The ``orso-warp`` command: train, record, generate, tasks. Flags come from the dataclasses (tyro)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Literal
+
+import tyro
+
+from orso_warp.orso import Orso, OrsoConfig
+
+log = logging.getLogger("orso_warp")
+
+# The reduced preset for machines without CUDA: a few minutes on two cores instead of hours on a GPU.
+CPU_PRESET = {"num_envs": 64, "n_iters": 50, "budget": 2.0, "validation_envs": 8, "validation_steps": 20}
+
+
+@dataclass
+class Train(OrsoConfig):
+    """Run ORSO: train one PPO policy per reward candidate and select among them online."""
+
+    resume: str | None = None
+    """Continue the run in this folder from its last completed selection step (other flags ignored)."""
+    preset: Literal["auto", "gpu", "cpu"] = "auto"
+    """auto: the CPU preset when no CUDA device is found (flags you pass still win)."""
+
+
+@dataclass
+class Record:
+    """Roll out an arm's policy deterministically and write one MCAP file per episode (for Foxglove)."""
+
+    run_dir: tyro.conf.Positional[str]
+    arm: str = "best"
+    """best (from summary.json) or an arm index."""
+    episodes: int = 1
+    device: str | None = None
+
+
+@dataclass
+class Generate:
+    """Write a reward candidate set (parametric sampler or an LLM) that ``train --candidates`` accepts."""
+
+    task: str = "humanoid"
+    generator: Literal["parametric", "llm"] = "parametric"
+    k: Annotated[int, tyro.conf.arg(aliases=["-k"])] = 16
+    out: str = "rewards/generated"
+    seed: int = 0
+    base_url: str = "https://api.openai.com/v1"
+    """OpenAI-compatible chat-completions endpoint (OpenAI, vLLM, Ollama, ...)."""
+    model: str = "gpt-4o-mini"
+    api_key_env: str = "OPENAI_API_KEY"
+    """Environment variable holding the API key."""
+
+
+@dataclass
+class Tasks:
+    """List the tasks and each one's documented reward state."""
+
+    name: str | None = None
+
+
+def _has_cuda() -> bool:
+    import warp as wp
+
+    return wp.get_cuda_device_count() > 0
+
+
+def apply_preset(cfg: Train) -> Train:
+    """The CPU preset replaces only values still at their defaults, and says so."""
+    if cfg.preset == "gpu" or (cfg.preset == "auto" and _has_cuda()):
+        return cfg
+    defaults = OrsoConfig()
+    changed = {}
+    for key, value in CPU_PRESET.items():
+        if getattr(cfg, key) == getattr(defaults, key):
+            setattr(cfg, key, value)
+            changed[key] = value
+    if cfg.device is None:
+        cfg.device = "cpu"
+    print(f"[orso] no CUDA device: running the reduced CPU preset {changed} on the CPU. "
+          "Pass --preset gpu (or explicit flags) to override.", file=sys.stderr)
+    return cfg
+
+
+def run_train(cmd: Train) -> dict:
+    if cmd.resume:
+        run = Orso.resume(cmd.resume)
+    else:
+        cmd = apply_preset(cmd)
+        fields = {f.name for f in dataclasses.fields(OrsoConfig)}
+        cfg = OrsoConfig(**{k: getattr(cmd, k) for k in fields})
+        run = Orso(cfg)
+    print(f"[orso] run folder: {run.rd.path}  device: {run.device}  arms: {run.K} "
+          f"({', '.join(c.name for c in run.candidates)})", file=sys.stderr)
+    summary = run.run()
+    print(json.dumps(summary, indent=2, default=str))
+    return summary
+
+
+def run_record(cmd: Record) -> list[Path]:
+    from orso_warp.record import record_run_dir
+
+    paths = record_run_dir(cmd.run_dir, cmd.arm, cmd.episodes, cmd.device)
+    for p in paths:
+        print(p)
+    return paths
+
+
+def run_generate(cmd: Generate) -> list[Path]:
+    from orso_warp.candidates import validator_for
+    from orso_warp.generate import generate_candidates
+    from orso_warp.generate.llm import LLMConfig
+    from orso_warp.task import get_task
+
+    task = get_task(cmd.task)
+    out = Path(cmd.out)
+    llm_cfg = LLMConfig(base_url=cmd.base_url, model=cmd.model, api_key_env=cmd.api_key_env)
+    validate = validator_for(task, out / "_validation")
+    paths = generate_candidates(task, cmd.generator, cmd.k, out, cmd.seed, llm_cfg if cmd.generator == "llm" else None,
+                                validate)
+    print(f"wrote {len(paths)} candidates to {out}")
+    return paths
+
+
+def run_tasks(cmd: Tasks) -> None:
+    from orso_warp.task import get_task, shipped_task_names
+
+    names = [cmd.name] if cmd.name else shipped_task_names()
+    for name in names:
+        t = get_task(name)
+        print(f"## {t.name}: {t.description}\n\ntask metric: {t.metric_doc}\n\n{t.reward_state_markdown()}\n")
+
+
+def main(argv: list[str] | None = None) -> None:
+    logging.basicConfig(level=logging.INFO, format="[%(name)s] %(levelname)s %(message)s")
+    cmd = tyro.extras.subcommand_cli_from_dict(
+        {"train": Train, "record": Record, "generate": Generate, "tasks": Tasks},
+        args=argv,
+        prog="orso-warp",
+    )
+    try:
+        {Train: run_train, Record: run_record, Generate: run_generate, Tasks: run_tasks}[type(cmd)](cmd)
+    except (FileNotFoundError, FileExistsError, ValueError, KeyError) as e:
+        # Bad input ends in one clear line, not a traceback from deep inside.
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
+        print(f"orso-warp: error: {msg}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+if __name__ == "__main__":
+    main()

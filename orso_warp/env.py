@@ -1,0 +1,216 @@
+"""The batched env: a task on a ``BatchedSim``, following rsl-rl 5.x's VecEnv contract.
+
+``step(actions)`` applies actions, runs physics, computes termination, rewards (one reward function
+per block of env slots: ORSO trains K policies on K blocks of one batch), the task metric, and
+auto-resets finished worlds inside the step, as rsl-rl expects. Everything stays on the device: no
+per-step host sync. Episode task metrics of finished worlds are reported in
+``extras["episode_metric"]`` (NaN where no episode ended) for the caller to aggregate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from orso_warp.sim import BatchedSim, load_mjcf
+from orso_warp.task import RewardFn, Task, get_task
+
+
+@dataclass
+class EnvConfig:
+    """Batch and device of one env."""
+
+    num_envs: int = 4096
+    device: str | None = None
+    """"cpu", "cuda", "cuda:N" or None (CUDA when present, else CPU)."""
+    seed: int = 0
+    use_cuda_graph: bool = True
+    strict_actions: bool = False
+    """Raise on non-finite actions (one host sync per step). Off in training: NaNs are zeroed and counted."""
+    return_final_obs: bool = False
+    """Put the last observation of finished episodes (before auto-reset) in ``extras["final_obs"]``."""
+
+
+class RewardSlot:
+    """One reward function bound to a contiguous block of env slots."""
+
+    def __init__(self, block: slice, fn: RewardFn, name: str = "reward"):
+        self.block, self.fn, self.name = block, fn, name
+
+
+class OrsoEnv(VecEnv):
+    """``num_envs`` worlds of one task. Observation group "policy" is (num_envs, task.num_obs)."""
+
+    def __init__(self, task: Task | str, cfg: EnvConfig | None = None):
+        self.task = get_task(task) if isinstance(task, str) else task
+        self.cfg = cfg or EnvConfig()
+        t = self.task
+        mjm = load_mjcf(t.mjcf, t.physics)
+        self.sim = BatchedSim(
+            mjm,
+            self.cfg.num_envs,
+            self.cfg.device,
+            frame_skip=t.frame_skip,
+            nconmax=t.nconmax,
+            njmax=t.njmax,
+            use_cuda_graph=self.cfg.use_cuda_graph,
+        )
+        self.mjm = mjm
+        self.num_envs = self.cfg.num_envs
+        self.device = self.sim.device
+        self.num_actions = mjm.nu
+        self.num_obs = t.num_obs
+        self.max_episode_length = t.episode_length
+        self.dt = self.sim.dt
+        n, dev = self.num_envs, self.device
+        self.generator = torch.Generator(device=dev)
+        self.generator.manual_seed(self.cfg.seed)
+        scale = torch.as_tensor(t.action_scale, dtype=torch.float32, device=dev)
+        self.action_scale = scale.expand(self.num_actions).clone()
+        # Persistent per-world buffers, (N, ...): saved and restored with the sim state.
+        self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=dev)
+        self.metric_sum = torch.zeros(n, device=dev)
+        self.actions = torch.zeros(n, self.num_actions, device=dev)
+        self.buffers: dict[str, torch.Tensor] = t.setup(self)
+        # Per-step outputs, preallocated and overwritten in place.
+        self.rew_buf = torch.zeros(n, device=dev)
+        self.episode_metric = torch.full((n,), float("nan"), device=dev)
+        self.unstable_count = torch.zeros((), dtype=torch.long, device=dev)
+        self.nonfinite_action_count = torch.zeros((), dtype=torch.long, device=dev)
+        self.reward_slots: list[RewardSlot] = []
+        self.reward_state: dict[str, torch.Tensor] = {}
+        self.last_terminated = torch.zeros(n, dtype=torch.bool, device=dev)
+        self.reset_all()
+
+    # -- reward plumbing --------------------------------------------------------------------------
+    def set_reward_slots(self, slots: list[RewardSlot]) -> None:
+        """Bind reward functions to disjoint blocks of slots; uncovered slots get reward 0."""
+        covered = torch.zeros(self.num_envs, dtype=torch.bool)
+        for s in slots:
+            if s.block.start < 0 or s.block.stop > self.num_envs or s.block.start >= s.block.stop:
+                raise ValueError(f"reward block {s.block} outside 0..{self.num_envs}")
+            if covered[s.block].any():
+                raise ValueError(f"reward block {s.block} overlaps another block")
+            covered[s.block] = True
+        self.reward_slots = list(slots)
+
+    def sliced_reward_state(self, block: slice) -> dict[str, torch.Tensor]:
+        """The reward state of a block of slots (views; constants passed whole)."""
+        return {k: (v[block] if k not in self._constants else v) for k, v in self.reward_state.items()}
+
+    # -- VecEnv contract --------------------------------------------------------------------------
+    def get_observations(self) -> TensorDict:
+        return TensorDict({"policy": self.task.observations(self)}, batch_size=[self.num_envs])
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        if actions.shape != (self.num_envs, self.num_actions):
+            raise ValueError(
+                f"{self.task.name}: actions must have shape ({self.num_envs}, {self.num_actions}), "
+                f"got {tuple(actions.shape)}"
+            )
+        finite = torch.isfinite(actions)
+        if self.cfg.strict_actions and not bool(finite.all()):
+            rows = (~finite.all(dim=1)).nonzero().flatten().tolist()[:8]
+            raise ValueError(f"{self.task.name}: non-finite actions in env slots {rows}")
+        self.nonfinite_action_count += (~finite.all(dim=1)).sum()
+        self.actions.copy_(torch.where(finite, actions, 0.0).clamp(-1.0, 1.0))
+        self.sim.ctrl.copy_(self.actions * self.action_scale)
+        self.sim.step()
+        if self.task.needs_kinematics:
+            self.sim.forward_kinematics()
+        self.task.post_physics(self)
+
+        unstable = self.sim.unstable_worlds()
+        self.unstable_count += unstable.sum()
+        terminated = self.task.terminated(self) & ~unstable
+        self.last_terminated.copy_(terminated)
+        self.episode_length_buf += 1
+        time_outs = (self.episode_length_buf >= self.max_episode_length) & ~terminated & ~unstable
+        dones = terminated | time_outs | unstable
+
+        metric_step = torch.nan_to_num(self.task.task_metric(self), nan=0.0)
+        self._compute_rewards(metric_step)
+        self.rew_buf.masked_fill_(unstable, 0.0)  # a diverged world's reward is meaningless
+
+        self.metric_sum += metric_step
+        if self.task.metric_reduction == "mean":
+            metric = self.metric_sum / self.episode_length_buf.clamp(min=1)
+        else:
+            metric = self.metric_sum.clone()
+        # Diverged worlds did not finish an episode: their metric is not reported.
+        self.episode_metric.copy_(torch.where(dones & ~unstable, metric, float("nan")))
+        episode_length = self.episode_length_buf.clone()
+        final_obs = self.task.observations(self) if self.cfg.return_final_obs else None
+
+        self._reset(dones)
+        extras = {
+            "time_outs": time_outs,
+            "terminated": terminated,
+            "unstable": unstable,
+            "episode_metric": self.episode_metric,
+            "episode_length": torch.where(dones, episode_length, 0),
+        }
+        if final_obs is not None:
+            extras["final_obs"] = final_obs
+        return self.get_observations(), self.rew_buf, dones, extras
+
+    # -- internals --------------------------------------------------------------------------------
+    def _compute_rewards(self, metric_step: torch.Tensor) -> None:
+        self.reward_state = self.task.reward_state(self)
+        self.reward_state["task_metric"] = metric_step
+        self._constants = {k for k, v in self.reward_state.items() if v.dim() == 0 or v.shape[0] != self.num_envs}
+        self.rew_buf.zero_()
+        for s in self.reward_slots:
+            r, _ = s.fn(self.sliced_reward_state(s.block))
+            self.rew_buf[s.block] = r
+
+    def _reset(self, mask: torch.Tensor) -> None:
+        """Reset the worlds in ``mask`` (N,) bool to the task's initial-state distribution."""
+        self.sim.reset_worlds(mask)
+        self.task.reset(self, mask)
+        self.episode_length_buf.masked_fill_(mask, 0)
+        self.metric_sum.masked_fill_(mask, 0.0)
+        self.actions.masked_fill_(mask[:, None], 0.0)
+
+    def reset_worlds(self, mask: torch.Tensor) -> TensorDict:
+        """Reset the masked worlds now (e.g. slots that changed arm) and return fresh observations."""
+        self._reset(mask)
+        return self.get_observations()
+
+    def reset_all(self) -> TensorDict:
+        return self.reset_worlds(torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
+
+    def reset(self) -> tuple[TensorDict, dict]:
+        return self.reset_all(), {}
+
+    def get_state(self) -> dict[str, torch.Tensor]:
+        """Copy of every world's state: physics, episode counters and task buffers."""
+        state = {f"sim/{k}": v for k, v in self.sim.get_state().items()}
+        state["episode_length_buf"] = self.episode_length_buf.clone()
+        state["metric_sum"] = self.metric_sum.clone()
+        state["actions"] = self.actions.clone()
+        state.update({f"task/{k}": v.clone() for k, v in self.buffers.items()})
+        return state
+
+    def set_state(self, state: dict[str, torch.Tensor]) -> None:
+        self.sim.set_state({k[4:]: v for k, v in state.items() if k.startswith("sim/")})
+        self.episode_length_buf.copy_(state["episode_length_buf"])
+        self.metric_sum.copy_(state["metric_sum"])
+        self.actions.copy_(state["actions"])
+        for k, v in self.buffers.items():
+            v.copy_(state[f"task/{k}"])
+
+    def rand(self, *shape: int) -> torch.Tensor:
+        """Uniform [0, 1) noise from the env's own seeded generator."""
+        return torch.rand(*shape, device=self.device, generator=self.generator)
+
+    def close(self) -> None:
+        pass
+
+
+def make_env(task: str | Task, num_envs: int = 64, device: str | None = None, seed: int = 0, **kwargs) -> OrsoEnv:
+    """Shortcut: ``make_env("cartpole", num_envs=64, device="cpu")``."""
+    return OrsoEnv(task, EnvConfig(num_envs=num_envs, device=device, seed=seed, **kwargs))

@@ -1,0 +1,80 @@
+"""Gymnasium entry points: ``gymnasium.make("orso_warp/Humanoid-v0", num_envs=4096)``.
+
+The env is already vectorised on the device, so, like Isaac Lab and mjlab, it is a ``gym.Env`` with
+``is_vector_env = True`` whose spaces are batched. Autoreset mode is SAME_STEP (Isaac Lab / rsl-rl
+semantics): a finished world is reset inside ``step``; the returned observation is the new
+episode's first one and ``info["final_obs"]`` holds the last observation of the finished episode.
+Observations, rewards, terminated and truncated are torch tensors on the env's device. The reward
+is the task's human-engineered reward unless ``reward_file`` names another candidate.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
+from orso_warp.task import get_task
+
+GYM_IDS = {"orso_warp/Cartpole-v0": "cartpole", "orso_warp/Ant-v0": "ant", "orso_warp/Humanoid-v0": "humanoid"}
+
+
+class OrsoGymEnv(gym.Env):
+    """A batched ``gym.Env`` over ``OrsoEnv`` (``is_vector_env = True``)."""
+
+    metadata = {"render_modes": [], "autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
+    is_vector_env = True
+
+    def __init__(
+        self,
+        task: str,
+        num_envs: int = 64,
+        device: str | None = None,
+        seed: int = 0,
+        reward_file: str | None = None,
+        strict_actions: bool = True,
+    ):
+        from orso_warp.candidates import load_candidate_file
+
+        self.env = OrsoEnv(get_task(task), EnvConfig(num_envs=num_envs, device=device, seed=seed,
+                                                     strict_actions=strict_actions, return_final_obs=True))
+        self.num_envs = num_envs
+        reward = load_candidate_file(reward_file or self.env.task.human_reward)
+        self.env.set_reward_slots([RewardSlot(slice(0, num_envs), reward.fn, reward.name)])
+        n_obs, n_act = self.env.num_obs, self.env.num_actions
+        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (n_obs,), np.float32)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (n_act,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (num_envs, n_obs), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (num_envs, n_act), np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self.env.generator.manual_seed(seed)
+        return self.env.reset_all()["policy"], {}
+
+    def step(self, action):
+        action = torch.as_tensor(action, dtype=torch.float32, device=self.env.device)
+        obs, rew, dones, extras = self.env.step(action)
+        terminated = extras["terminated"] | extras["unstable"]
+        truncated = extras["time_outs"]
+        info = {
+            "final_obs": extras["final_obs"],  # (num_envs, num_obs); meaningful where terminated | truncated
+            "episode_metric": extras["episode_metric"],
+            "episode_length": extras["episode_length"],
+        }
+        return obs["policy"], rew, terminated, truncated, info
+
+    def close(self):
+        self.env.close()
+
+
+for _gym_id, _task in GYM_IDS.items():
+    if _gym_id not in gym.registry:
+        gym.register(
+            id=_gym_id,
+            entry_point="orso_warp.gym_env:OrsoGymEnv",
+            kwargs={"task": _task},
+            disable_env_checker=True,  # the checker expects numpy and a single env
+        )

@@ -1,0 +1,151 @@
+"""Roll out an arm's policy (deterministic actions) and write one MCAP file per episode.
+
+Poses are buffered on the device during the rollout, (T, worlds, nbody, 3/4), and leave it once
+at the end; each world plays one episode. Files: RUN_DIR/episodes/arm<k>_<name>_ep<i>.mcap.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from orso_warp.arms import PPOConfig, StockArmBank
+from orso_warp.candidates import RewardCandidate, candidate_from_code
+from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
+from orso_warp.mcap_log import write_episode, write_layout
+from orso_warp.run_dir import RunDir
+from orso_warp.task import Task, get_task
+
+
+def rollout_and_write(
+    task: Task,
+    policy,
+    candidate: RewardCandidate,
+    episodes: int,
+    out_dir: Path,
+    prefix: str,
+    metadata: dict[str, str],
+    device: str | None = None,
+    seed: int = 0,
+) -> list[Path]:
+    """``policy(obs TensorDict) -> actions``; one world per episode, each recorded until it first ends."""
+    env = OrsoEnv(task, EnvConfig(num_envs=episodes, device=device, seed=seed, use_cuda_graph=False))
+    components: dict[str, torch.Tensor] = {}
+
+    def reward_fn(state):
+        r, comps = candidate.fn(state)
+        components.clear()
+        components.update(comps)
+        return r, comps
+
+    env.set_reward_slots([RewardSlot(slice(0, episodes), reward_fn, candidate.name)])
+    T, n, nb = task.episode_length, episodes, env.mjm.nbody
+    dev = env.device
+    # Device-side buffers for the whole rollout: one transfer at the end.
+    xpos = torch.zeros(T, n, nb, 3, device=dev)
+    xquat = torch.zeros(T, n, nb, 4, device=dev)
+    actions = torch.zeros(T, n, env.num_actions, device=dev)
+    reward = torch.zeros(T, n, device=dev)
+    metric = torch.zeros(T, n, device=dev)
+    terminated = torch.zeros(T, n, dtype=torch.bool, device=dev)
+    time_out = torch.zeros(T, n, dtype=torch.bool, device=dev)
+    comp_bufs: dict[str, torch.Tensor] = {}
+    length = torch.full((n,), T, dtype=torch.long, device=dev)
+    alive = torch.ones(n, dtype=torch.bool, device=dev)
+
+    obs = env.reset_all()
+    with torch.inference_mode():
+        for t in range(T):
+            # Frame t is the state the policy sees before action t; channels at t describe that step.
+            env.sim.forward_kinematics()
+            xpos[t], xquat[t] = env.sim.xpos, env.sim.xquat
+            a = policy(obs)
+            actions[t] = a.clamp(-1, 1)
+            obs, rew, dones, extras = env.step(a)
+            reward[t] = rew
+            metric[t] = env.reward_state["task_metric"]
+            terminated[t] = extras["terminated"]
+            time_out[t] = extras["time_outs"]
+            for k, v in components.items():
+                comp_bufs.setdefault(k, torch.zeros(T, n, device=dev))[t] = v
+            length = torch.where(dones & alive, t + 1, length)
+            alive &= ~dones
+            if t % 50 == 49 and not bool(alive.any()):  # one host check every 50 steps
+                break
+
+    host = {k: v.cpu().numpy() for k, v in
+            dict(xpos=xpos, xquat=xquat, actions=actions, reward=reward, metric=metric,
+                 terminated=terminated, time_out=time_out).items()}
+    comps_host = {k: v.cpu().numpy() for k, v in comp_bufs.items()}
+    lengths = length.cpu().tolist()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for i in range(n):
+        L = lengths[i]
+        times = env.dt * torch.arange(L, dtype=torch.float64).numpy()
+        channels = {
+            "/action": {"action": host["actions"][:L, i]},
+            "/reward": {"total": host["reward"][:L, i], **{k: v[:L, i] for k, v in comps_host.items()}},
+            "/task_metric": {"value": host["metric"][:L, i]},
+            "/events": {"terminated": host["terminated"][:L, i].astype(float),
+                        "time_out": host["time_out"][:L, i].astype(float)},
+        }
+        path = out_dir / f"{prefix}_ep{i}.mcap"
+        write_episode(path, env.mjm, times, host["xpos"][:L, i], host["xquat"][:L, i], channels,
+                      metadata | {"episode": str(i), "length": str(L)})
+        paths.append(path)
+    write_layout(out_dir / "foxglove_layout.json", follow_frame=_root_body(env), reward_components=["total"])
+    return paths
+
+
+def _root_body(env: OrsoEnv) -> str:
+    import mujoco
+
+    name = mujoco.mj_id2name(env.mjm, mujoco.mjtObj.mjOBJ_BODY, 1)
+    return name or "body1"
+
+
+def record_arm(run, arm: int, episodes: int) -> list[Path]:
+    """Called at the end of ``train``: record the best arm of a live run."""
+    bank = run.bank
+    cand = run.candidates[arm]
+    meta = {"task": run.task.name, "arm": str(arm), "candidate": cand.name, "reward_code": cand.code,
+            "config": json.dumps(run.cfg.to_dict(), default=str)}
+    return rollout_and_write(run.task, lambda obs: bank.act_inference(obs, arm), cand, episodes,
+                             run.rd.episodes, f"arm{arm}_{cand.name}", meta, device=run.cfg.device,
+                             seed=run.cfg.seed + 1)
+
+
+def record_run_dir(run_dir: str | Path, arm: str | int = "best", episodes: int = 1,
+                   device: str | None = None) -> list[Path]:
+    """``orso-warp record RUN_DIR``: rebuild an arm's policy from its rsl-rl checkpoint and record it."""
+    rd = RunDir(run_dir)
+    if not rd.exists():
+        raise FileNotFoundError(f"{run_dir} is not a run folder (config.json missing)")
+    cfg = json.loads(rd.config.read_text())
+    names = json.loads((rd.candidates / "validation.json").read_text())["valid"]
+    if arm == "best":
+        if not rd.summary.is_file():
+            raise FileNotFoundError(f"{rd.summary} missing: the run has not finished; pass --arm ID")
+        arm_id = int(json.loads(rd.summary.read_text())["best_arm"])
+    else:
+        arm_id = int(arm)
+        if not 0 <= arm_id < len(names):
+            raise ValueError(f"arm {arm_id} out of range: the run has {len(names)} arms (0..{len(names) - 1})")
+    name = names[arm_id]
+    ckpt_path = rd.arm_checkpoint(arm_id, name)
+    if not ckpt_path.is_file():
+        raise FileNotFoundError(f"no checkpoint for arm {arm_id} ({name}): {ckpt_path}")
+    task = get_task(cfg["task"])
+    cand = candidate_from_code((rd.candidates / f"{name}.py").read_text(), name)
+    ppo = cfg.get("ppo", {})
+    ppo_cfg = PPOConfig(**{**ppo, "hidden_dims": tuple(ppo.get("hidden_dims", PPOConfig().hidden_dims))})
+    probe = OrsoEnv(task, EnvConfig(num_envs=1, device=device, use_cuda_graph=False))
+    bank = StockArmBank(1, probe.get_observations(), probe.num_actions, ppo_cfg, probe.device)
+    bank.load_arm_state_dict(0, torch.load(ckpt_path, weights_only=False, map_location=probe.device))
+    meta = {"task": task.name, "arm": str(arm_id), "candidate": name, "reward_code": cand.code,
+            "config": json.dumps(cfg)}
+    return rollout_and_write(task, lambda obs: bank.act_inference(obs, 0), cand, episodes, rd.episodes,
+                             f"arm{arm_id}_{name}", meta, device=device)

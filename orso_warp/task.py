@@ -1,0 +1,165 @@
+"""The task API: what a task declares, and the registry that finds tasks by name.
+
+A task is one short file (see ``envs/cartpole/task.py``): an MJCF, option overrides, and plain
+functions of the env, side by side -- observations, termination, reset distribution, the **task
+metric** (what the user actually cares about) and the **reward state** (the documented tensors a
+reward candidate may read; that document is what a reward author or an LLM is shown).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Literal
+
+import torch
+
+from orso_warp.sim import PhysicsOptions
+
+if TYPE_CHECKING:
+    from orso_warp.env import OrsoEnv
+
+RewardFn = Callable[[dict[str, torch.Tensor]], tuple[torch.Tensor, dict[str, torch.Tensor]]]
+"""A reward candidate: reward state -> (reward (n,), {component: (n,)})."""
+
+
+@dataclass
+class Task:
+    """Everything that defines one task. Functions take the env and read its batched state."""
+
+    name: str
+    """Registry name, e.g. "humanoid"."""
+    mjcf: Path
+    """MJCF file of the model."""
+    description: str
+    """One sentence for humans and LLMs, e.g. "make the humanoid run forward as fast as possible"."""
+    num_obs: int
+    """Observation size (the "policy" group is (num_envs, num_obs))."""
+    frame_skip: int
+    """Physics steps per control step."""
+    episode_length: int
+    """Control steps before a time-out."""
+    action_scale: float | list[float]
+    """ctrl = clip(action, -1, 1) * action_scale (per actuator when a list)."""
+    setup: Callable[[OrsoEnv], dict[str, torch.Tensor]]
+    """Allocates the task's persistent per-world buffers (saved/restored with the sim state)."""
+    reset: Callable[[OrsoEnv, torch.Tensor], None]
+    """Writes qpos/qvel (and task buffers) of the worlds in the (N,) bool mask after a MuJoCo reset."""
+    post_physics: Callable[[OrsoEnv], None]
+    """Updates task buffers from the new physics state, before termination/reward/metric are read."""
+    observations: Callable[[OrsoEnv], torch.Tensor]
+    """(N, num_obs) float32 policy observations."""
+    terminated: Callable[[OrsoEnv], torch.Tensor]
+    """(N,) bool: the episode failed (no bootstrapping), e.g. the robot fell."""
+    task_metric: Callable[[OrsoEnv], torch.Tensor]
+    """(N,) per-step contribution to the task metric; reduced over the episode by ``metric_reduction``."""
+    metric_reduction: Literal["mean", "sum"]
+    metric_doc: str
+    """What the episode metric means and its unit, e.g. "mean forward speed toward the target, m/s"."""
+    reward_state: Callable[[OrsoEnv], dict[str, torch.Tensor]]
+    """Named tensors a reward may read. Per-world tensors have leading dim N; others are constants."""
+    reward_state_doc: dict[str, str]
+    """One line per reward-state name: shape and meaning. Shown to reward authors and LLMs."""
+    human_reward: Path
+    """Candidate file with the human-engineered reward (the practitioner's baseline)."""
+    candidates_dir: Path | None = None
+    """The task's default candidate set (rewards/<task>/)."""
+    physics: PhysicsOptions = field(default_factory=PhysicsOptions)
+    nconmax: int | None = None
+    njmax: int | None = None
+    needs_kinematics: bool = False
+    """Refresh body poses (xpos, xquat) after every step; shipped tasks read qpos/qvel only."""
+    default_num_envs: int = 4096
+
+    def __post_init__(self) -> None:
+        self.mjcf = Path(self.mjcf)
+        self.human_reward = Path(self.human_reward)
+        if self.metric_reduction not in ("mean", "sum"):
+            raise ValueError(f"task {self.name!r}: metric_reduction must be 'mean' or 'sum'")
+        # Every reward state also carries the task metric's per-step value: it is what the
+        # "no design" baseline trains on, and a candidate may use it like any other signal.
+        reduction = "averaged" if self.metric_reduction == "mean" else "summed"
+        self.reward_state_doc.setdefault(
+            "task_metric", f"(N,) per-step task metric ({reduction} over an episode it gives: {self.metric_doc})"
+        )
+
+    def reward_state_markdown(self) -> str:
+        """The reward-state document as a markdown table (for README, prompts)."""
+        rows = [f"| `{k}` | {v} |" for k, v in self.reward_state_doc.items()]
+        return "| name | shape and meaning |\n|---|---|\n" + "\n".join(rows)
+
+
+_REGISTRY: dict[str, Task] = {}
+
+
+def _package_root() -> Path:
+    """Where envs/ and rewards/ live: inside the installed package, or beside it in a checkout."""
+    pkg = Path(__file__).resolve().parent
+    return pkg if (pkg / "envs").is_dir() else pkg.parent
+
+
+def shipped_path(*parts: str) -> Path:
+    """Path of a shipped file, e.g. ``shipped_path("envs", "humanoid", "humanoid.xml")``."""
+    return _package_root().joinpath(*parts)
+
+
+def shipped_task_names() -> list[str]:
+    root = shipped_path("envs")
+    return sorted(p.parent.name for p in root.glob("*/task.py"))
+
+
+def register_task(task: Task, overwrite: bool = False) -> Task:
+    """Make ``task`` available by name (to ``make_env``, the CLI with ``--task-file`` and gymnasium)."""
+    if not isinstance(task, Task):
+        raise TypeError(f"register_task expects a Task, got {type(task).__name__}")
+    if task.name in _REGISTRY and not overwrite:
+        raise ValueError(f"a task named {task.name!r} is already registered (pass overwrite=True)")
+    _REGISTRY[task.name] = task
+    return task
+
+
+def load_task_file(path: str | Path) -> Task:
+    """Import a task file and return its module-level ``TASK`` (registering it)."""
+    path = Path(path).resolve()
+    if not path.is_file():
+        raise FileNotFoundError(f"task file not found: {path}")
+    mod_name = f"orso_warp_tasks.{path.parent.name}_{path.stem}"
+    spec = importlib.util.spec_from_file_location(mod_name, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[mod_name] = module
+    spec.loader.exec_module(module)
+    task = getattr(module, "TASK", None)
+    if not isinstance(task, Task):
+        raise ValueError(f"{path} does not define a module-level TASK = Task(...)")
+    return register_task(task, overwrite=True)
+
+
+def get_task(name: str) -> Task:
+    """A registered task, loading the shipped one from envs/<name>/task.py on first use."""
+    if name in _REGISTRY:
+        return _REGISTRY[name]
+    if name.endswith(".py"):
+        return load_task_file(name)
+    shipped = shipped_path("envs", name, "task.py")
+    if shipped.is_file():
+        return load_task_file(shipped)
+    known = sorted(set(_REGISTRY) | set(shipped_task_names()))
+    raise KeyError(f"unknown task {name!r}; known tasks: {', '.join(known)}")
+
+
+# -- helpers shared by the locomotion tasks ------------------------------------------------------
+def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Rotate vectors v (N, 3) by unit quaternions q (N, 4) in MuJoCo's w, x, y, z order."""
+    w, xyz = q[:, :1], q[:, 1:]
+    t = 2.0 * torch.linalg.cross(xyz, v)
+    return v + w * t + torch.linalg.cross(xyz, t)
+
+
+def quat_rotate_inverse(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Rotate world vectors v (N, 3) into the frame of q (N, 4, wxyz)."""
+    conj = torch.cat([q[:, :1], -q[:, 1:]], dim=1)
+    return quat_rotate(conj, v)

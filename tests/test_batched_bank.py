@@ -1,0 +1,306 @@
+"""Parity of BatchedArmBank with K stock rsl-rl PPO learners (StockArmBank), and rsl-rl checkpoints.
+
+Both banks see identical rollouts by teacher forcing: the test draws every step's actions and gives
+them to both (the batched bank through its ``forced_actions`` hook, each stock learner through a
+patched ``GaussianDistribution.sample``), and the minibatch permutations that rsl-rl's
+``torch.randperm`` draws inside each stock update are recorded and handed to the batched bank
+(``permutation_fn``). Everything else (values, log-probs, GAE, normalisers, losses, KL, learning
+rates, clipping, Adam) is computed independently by each side and compared.
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from rsl_rl.models import MLPModel
+from tensordict import TensorDict
+
+from orso_warp.arms import PPOConfig, StockArmBank
+from orso_warp.batched_bank import BatchedArmBank
+
+N, D, A = 64, 5, 3
+RTOL, ATOL = 1e-5, 1e-6
+
+
+def _cfg(**kw) -> PPOConfig:
+    return PPOConfig(**{"num_steps_per_env": 8, "hidden_dims": (32, 16), "entropy_coef": 0.005, **kw})
+
+
+class _Env:
+    """Synthetic env: shifted/scaled Gaussian observations, reward from obs and actions, random dones."""
+
+    def __init__(self, seed: int, device: str = "cpu"):
+        self.g = torch.Generator().manual_seed(seed)
+        self.device = device
+        self.scale = torch.linspace(0.5, 3.0, D)
+        self.shift = torch.linspace(-2.0, 2.0, D)
+
+    def obs(self) -> TensorDict:
+        obs = self.shift + self.scale * torch.randn(N, D, generator=self.g)
+        return TensorDict({"policy": obs.to(self.device)}, batch_size=[N], device=self.device)
+
+    def step(self, actions: torch.Tensor, obs: TensorDict):
+        rew = obs["policy"][:, 0].cpu() - 0.1 * (actions.cpu() ** 2).sum(-1) + 0.05 * torch.randn(N, generator=self.g)
+        dones = torch.rand(N, generator=self.g) < 0.08
+        time_outs = dones & (torch.rand(N, generator=self.g) < 0.5)
+        return self.obs(), rew.to(self.device), dones.to(self.device), {"time_outs": time_outs.to(self.device)}
+
+    def actions(self) -> torch.Tensor:
+        return (0.3 + 0.8 * torch.randn(N, A, generator=self.g)).to(self.device)
+
+
+def _force_stock(stock: StockArmBank) -> dict:
+    """Patch each stock learner's sampling to return the forced actions (its mean, drawing nothing, otherwise)."""
+    forced = {"a": None}
+    for k, learner in enumerate(stock.learners):
+        dist = learner.actor.distribution
+
+        def sample(dist=dist, k=k):
+            if forced["a"] is not None:
+                return forced["a"][stock.slices[k]].clone()
+            return dist.mean  # inside update(): the sample is discarded
+
+        dist.sample = sample
+    return forced
+
+
+def _banks(num_arms: int, cfg: PPOConfig, seed: int = 0, device: str = "cpu", graphs: bool = False):
+    torch.manual_seed(seed)
+    obs = TensorDict({"policy": torch.zeros(N, D, device=device)}, batch_size=[N], device=device)
+    stock = StockArmBank(num_arms, obs, A, cfg, device)
+    batched = BatchedArmBank(num_arms, obs, A, cfg, device, use_cuda_graphs=graphs)
+    for k in range(num_arms):
+        batched.load_arm_state_dict(k, stock.arm_state_dict(k))
+    return stock, batched
+
+
+def _slices(*bounds) -> list[slice | None]:
+    return [None if b is None else slice(*b) for b in bounds]
+
+
+def _assert_state_close(sd_s: dict, sd_b: dict) -> None:
+    for key in ("actor_state_dict", "critic_state_dict"):
+        assert sd_s[key].keys() == sd_b[key].keys()
+        for name in sd_s[key]:
+            torch.testing.assert_close(sd_b[key][name], sd_s[key][name], rtol=RTOL, atol=ATOL, msg=f"{key} {name}")
+    os_, ob = sd_s["optimizer_state_dict"], sd_b["optimizer_state_dict"]
+    assert os_["state"].keys() == ob["state"].keys()
+    for i in os_["state"]:
+        assert float(os_["state"][i]["step"]) == float(ob["state"][i]["step"])
+        for name in ("exp_avg", "exp_avg_sq"):
+            torch.testing.assert_close(ob["state"][i][name], os_["state"][i][name], rtol=RTOL, atol=ATOL)
+    assert sd_b["learning_rate"] == pytest.approx(sd_s["learning_rate"], rel=1e-9)
+    assert ob["param_groups"][0]["lr"] == pytest.approx(os_["param_groups"][0]["lr"], rel=1e-9)
+
+
+def _recorded_update(stock: StockArmBank, monkeypatch) -> tuple[dict, dict[int, torch.Tensor]]:
+    """``stock.update()``, recording the minibatch permutation each learner draws with torch.randperm."""
+    recorded = []
+    randperm = torch.randperm
+
+    def recording_randperm(*args, **kwargs):
+        recorded.append(randperm(*args, **kwargs))
+        return recorded[-1]
+
+    with monkeypatch.context() as m:
+        m.setattr(torch, "randperm", recording_randperm)
+        losses = stock.update()
+    return losses, dict(zip(stock.active_arms(), recorded, strict=True))
+
+
+def _replay(perms: dict[int, torch.Tensor]):
+    def permutation_fn(arm: int, used: int) -> torch.Tensor:
+        assert perms[arm].numel() == used
+        return perms[arm]
+
+    return permutation_fn
+
+
+def _run_parity(
+    num_arms: int, allocations: list[list[slice | None]], monkeypatch, cfg: PPOConfig | None = None, device="cpu"
+):
+    cfg = cfg or _cfg()
+    stock, batched = _banks(num_arms, cfg, device=device)
+    forced = _force_stock(stock)
+    env = _Env(seed=1, device=device)
+    obs = env.obs()
+    for slices in allocations:
+        stock.set_allocation(slices)
+        batched.set_allocation(slices)
+        with torch.inference_mode():
+            for _ in range(cfg.num_steps_per_env):
+                a = env.actions()
+                forced["a"] = batched.forced_actions = a
+                a_s, a_b = stock.act(obs).clone(), batched.act(obs).clone()
+                for k in stock.active_arms():
+                    torch.testing.assert_close(a_b[slices[k]], a_s[slices[k]])
+                obs, rew, dones, extras = env.step(a, obs)
+                stock.process_env_step(obs, rew, dones, extras)
+                batched.process_env_step(obs, rew, dones, extras)
+            stock.compute_returns(obs)
+            batched.compute_returns(obs)
+        forced["a"] = batched.forced_actions = None
+
+        losses_s, perms = _recorded_update(stock, monkeypatch)
+        batched.permutation_fn = _replay(perms)
+        losses_b = batched.update()
+
+        assert losses_b.keys() == losses_s.keys()
+        for k in losses_s:
+            for name in ("value", "surrogate", "entropy"):
+                assert losses_b[k][name] == pytest.approx(losses_s[k][name], rel=RTOL, abs=ATOL), (k, name)
+            assert losses_b[k]["learning_rate"] == pytest.approx(losses_s[k]["learning_rate"], rel=1e-9)
+        for k in range(num_arms):
+            _assert_state_close(stock.arm_state_dict(k), batched.arm_state_dict(k))
+    return stock, batched
+
+
+def test_parity_one_arm(monkeypatch):
+    _run_parity(1, [_slices((0, N))] * 3, monkeypatch)
+
+
+def test_parity_uneven_arms(monkeypatch):
+    stock, _ = _run_parity(3, [_slices((0, 10), (10, 32), (32, 64))] * 3, monkeypatch)
+    # the adaptive schedule actually moved the learning rates
+    assert any(learner.learning_rate != 1e-3 for learner in stock.learners)
+
+
+def test_parity_allocation_changes(monkeypatch):
+    allocations = [
+        _slices((0, 10), (10, 32), (32, 64)),
+        _slices(None, (0, 40), (40, 64)),  # arm 0 has no slots, arm 1 gains
+        _slices((0, 20), None, (20, 64)),
+        _slices((0, 10), (10, 32), (32, 64)),
+    ]
+    _run_parity(3, allocations, monkeypatch)
+
+
+def test_parity_without_normalization_fixed_schedule(monkeypatch):
+    cfg = _cfg(obs_normalization=False, schedule="fixed", entropy_coef=0.0)
+    _run_parity(2, [_slices((0, 24), (24, 64))] * 3, monkeypatch, cfg)
+
+
+def _train_stock_once(stock: StockArmBank, slices) -> None:
+    env = _Env(seed=2)
+    obs = env.obs()
+    stock.set_allocation(slices)
+    with torch.inference_mode():
+        for _ in range(stock.cfg.num_steps_per_env):
+            actions = stock.act(obs)
+            obs, rew, dones, extras = env.step(actions, obs)
+            stock.process_env_step(obs, rew, dones, extras)
+        stock.compute_returns(obs)
+    stock.update()
+
+
+def test_checkpoint_round_trip():
+    cfg = _cfg()
+    stock, batched = _banks(2, cfg)
+    _train_stock_once(stock, _slices((0, 20), (20, 64)))
+    fresh = StockArmBank(2, TensorDict({"policy": torch.zeros(N, D)}, batch_size=[N]), A, cfg, "cpu")
+    for k in range(2):
+        sd = stock.arm_state_dict(k)
+        batched.load_arm_state_dict(k, sd)
+        fresh.load_arm_state_dict(k, batched.arm_state_dict(k))
+        back = fresh.arm_state_dict(k)
+        for key in ("actor_state_dict", "critic_state_dict"):
+            for name, t in sd[key].items():
+                assert torch.equal(back[key][name], t), (key, name)
+        for i, st in sd["optimizer_state_dict"]["state"].items():
+            for name, t in st.items():
+                assert torch.equal(back["optimizer_state_dict"]["state"][i][name], t), (i, name)
+        assert back["learning_rate"] == sd["learning_rate"]
+
+
+def test_exported_policy_runs_in_rsl_rl():
+    cfg = _cfg()
+    stock, batched = _banks(2, cfg)
+    _train_stock_once(stock, _slices((0, 20), (20, 64)))
+    for k in range(2):
+        batched.load_arm_state_dict(k, stock.arm_state_dict(k))
+    obs = _Env(seed=3).obs()
+    rcfg = cfg.rsl_rl_cfg()
+    kw = {key: v for key, v in rcfg["actor"].items() if key != "class_name"}
+    for k in range(2):
+        actor = MLPModel(obs, rcfg["obs_groups"], "actor", A, **kw)
+        actor.load_state_dict(batched.arm_state_dict(k)["actor_state_dict"], strict=True)
+        expected = batched.act_inference(obs, k)
+        with torch.no_grad():
+            torch.testing.assert_close(actor(obs), expected, rtol=RTOL, atol=ATOL)
+            torch.testing.assert_close(batched.policy(k)(obs), expected, rtol=RTOL, atol=ATOL)
+            torch.testing.assert_close(stock.act_inference(obs, k), expected, rtol=RTOL, atol=ATOL)
+            torch.testing.assert_close(batched.stock_learner(k).actor(obs), expected, rtol=RTOL, atol=ATOL)
+
+
+def test_sampling_path_smoke():
+    """The graph-free sampling path (own noise, own permutations) trains and keeps arms independent."""
+    cfg = _cfg()
+    _, batched = _banks(3, cfg)
+    before = batched.arm_state_dict(1)
+    env = _Env(seed=4)
+    obs = env.obs()
+    batched.set_allocation(_slices((0, 30), None, (30, 64)))
+    for _ in range(2):
+        with torch.inference_mode():
+            for _ in range(cfg.num_steps_per_env):
+                actions = batched.act(obs)
+                assert actions.shape == (N, A) and torch.isfinite(actions).all()
+                obs, rew, dones, extras = env.step(actions, obs)
+                batched.process_env_step(obs, rew, dones, extras)
+            batched.compute_returns(obs)
+        losses = batched.update()
+        assert sorted(losses) == [0, 2]
+        assert all(all(map(lambda x: x == x, d.values())) for d in losses.values())
+    after = batched.arm_state_dict(1)  # arm 1 had no slots: untouched, optimizer still empty
+    for name, t in before["actor_state_dict"].items():
+        assert torch.equal(after["actor_state_dict"][name], t)
+    assert after["optimizer_state_dict"]["state"] == {}
+
+
+cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+
+
+@cuda
+def test_parity_allocation_changes_cuda(monkeypatch):
+    allocations = [_slices((0, 10), (10, 32), (32, 64)), _slices(None, (0, 40), (40, 64))] * 2
+    _run_parity(3, allocations, monkeypatch, device="cuda")
+
+
+def _own_sampling_run(batched: BatchedArmBank, allocations, seed: int) -> list[dict]:
+    env = _Env(seed=seed, device=str(batched.device))
+    obs = env.obs()
+    out = []
+    torch.manual_seed(seed)
+    for slices in allocations:
+        batched.set_allocation(slices)
+        with torch.inference_mode():
+            for _ in range(batched.cfg.num_steps_per_env):
+                actions = batched.act(obs)
+                obs, rew, dones, extras = env.step(actions, obs)
+                batched.process_env_step(obs, rew, dones, extras)
+            batched.compute_returns(obs)
+        out.append(batched.update())
+    return out
+
+
+@cuda
+def test_cuda_graphs_match_eager():
+    """Graph replay equals the eager CUDA path (same seeds: the graphs draw the same random numbers)."""
+    cfg = _cfg()
+    allocations = [_slices((0, 10), (10, 32), (32, 64)), _slices(None, (0, 40), (40, 64))] * 2
+    runs, states = [], []
+    for graphs in (False, True):
+        _, batched = _banks(3, cfg, seed=0, device="cuda", graphs=graphs)
+        runs.append(_own_sampling_run(batched, allocations, seed=5))
+        states.append([batched.arm_state_dict(k) for k in range(3)])
+        if graphs:
+            assert batched._g_update.graph is not None and batched._g_act.graph is not None
+    for eager, graphed in zip(*runs):
+        assert eager.keys() == graphed.keys()
+        for k in eager:
+            for name in eager[k]:
+                assert graphed[k][name] == pytest.approx(eager[k][name], rel=1e-4, abs=1e-5), (k, name)
+    for sd_e, sd_g in zip(*states):
+        for key in ("actor_state_dict", "critic_state_dict"):
+            for name in sd_e[key]:
+                torch.testing.assert_close(sd_g[key][name], sd_e[key][name], rtol=1e-4, atol=1e-5)
