@@ -99,7 +99,8 @@ class OrsoEnv(VecEnv):
 
     def sliced_reward_state(self, block: slice) -> dict[str, torch.Tensor]:
         """The reward state of a block of slots (views; constants passed whole)."""
-        return {k: (v[block] if k not in self._constants else v) for k, v in self.reward_state.items()}
+        constants = self.task.constant_state_names
+        return {k: (v if k in constants else v[block]) for k, v in self.reward_state.items()}
 
     # -- VecEnv contract --------------------------------------------------------------------------
     def get_observations(self) -> TensorDict:
@@ -161,7 +162,6 @@ class OrsoEnv(VecEnv):
     def _compute_rewards(self, metric_step: torch.Tensor) -> None:
         self.reward_state = self.task.reward_state(self)
         self.reward_state["task_metric"] = metric_step
-        self._constants = {k for k, v in self.reward_state.items() if v.dim() == 0 or v.shape[0] != self.num_envs}
         self.rew_buf.zero_()
         for s in self.reward_slots:
             r, _ = s.fn(self.sliced_reward_state(s.block))
@@ -171,6 +171,8 @@ class OrsoEnv(VecEnv):
         """Reset the worlds in ``mask`` (N,) bool to the task's initial-state distribution."""
         self.sim.reset_worlds(mask)
         self.task.reset(self, mask)
+        if self.task.needs_kinematics:  # body poses of the reset worlds must describe their new qpos
+            self.sim.forward_kinematics()
         self.episode_length_buf.masked_fill_(mask, 0)
         self.metric_sum.masked_fill_(mask, 0.0)
         self.actions.masked_fill_(mask[:, None], 0.0)

@@ -61,10 +61,11 @@ class OrsoGymEnv(gym.Env):
         truncated = extras["time_outs"]
         info = {
             "final_obs": extras["final_obs"],  # (num_envs, num_obs); meaningful where terminated | truncated
-            "episode_metric": extras["episode_metric"],
+            "episode_metric": extras["episode_metric"].clone(),
             "episode_length": extras["episode_length"],
         }
-        return obs["policy"], rew, terminated, truncated, info
+        # Copies: the env's buffers are overwritten in place by the next step.
+        return obs["policy"].clone(), rew.clone(), terminated, truncated, info
 
     def close(self):
         self.env.close()

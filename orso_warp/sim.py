@@ -136,8 +136,9 @@ class BatchedSim:
         with wp.ScopedDevice(self.wp_device):
             try:
                 self.m = mjw.put_model(mjm)
-            except NotImplementedError as e:
-                raise ModelError(f"MuJoCo Warp cannot run model {mjm.names[:40]!r}...: {e}") from None
+            except (NotImplementedError, ValueError) as e:
+                name = mjm.names.split(b"\0", 1)[0].decode() or "<unnamed>"
+                raise ModelError(f"MuJoCo Warp cannot run model {name!r}: {e}") from None
             self.d = mjw.make_data(mjm, nworld=num_envs, nconmax=nconmax, njmax=njmax)
             # Few solver iterations are a speed choice, not a fault: silence those warnings, keep the
             # capacity ones (they name the size to raise), and count capacity overflows per world.

@@ -86,6 +86,11 @@ class Task:
             "task_metric", f"(N,) per-step task metric ({reduction} over an episode it gives: {self.metric_doc})"
         )
 
+    @property
+    def constant_state_names(self) -> set[str]:
+        """Reward-state names that are not per world (their documented shape does not start with N)."""
+        return {k for k, doc in self.reward_state_doc.items() if not doc.startswith("(N")}
+
     def reward_state_markdown(self) -> str:
         """The reward-state document as a markdown table (for README, prompts)."""
         rows = [f"| `{k}` | {v} |" for k, v in self.reward_state_doc.items()]

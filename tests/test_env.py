@@ -78,11 +78,6 @@ def test_auto_reset_in_step_touches_only_done_worlds(env_factory):
     assert torch.equal(obs["policy"][1], torch.cat([env.sim.qpos[1], env.sim.qvel[1]]))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="OrsoEnv._reset (env.py) never calls sim.forward_kinematics(): after a reset, xpos/xquat of the "
-    "reset worlds still describe the old state, so a needs_kinematics task observes stale poses",
-)
 def test_reset_refreshes_body_poses_for_kinematic_tasks(env_factory, variant):
     env = env_factory(variant("ant", needs_kinematics=True), num_envs=4)
     torso = env.sim.body_id("torso")
@@ -176,11 +171,6 @@ def test_bad_reward_blocks_are_refused(env_factory):
     assert env.reward_slots == []  # a refused assignment leaves the old one
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="env.py _compute_rewards: a constant whose first dim happens to equal num_envs (ant's 8-entry "
-    "dof_limit_lower with num_envs=8) is treated as per-world and sliced per block",
-)
 def test_constants_are_not_sliced_when_their_size_equals_num_envs(env_factory):
     env = env_factory("ant", num_envs=8)  # the ant has 8 hinge joints
     shapes = []

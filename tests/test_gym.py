@@ -71,11 +71,6 @@ def test_reward_file_selects_another_candidate():
     assert torch.allclose(rew, torch.full((4,), -0.25))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="gym_env.py OrsoGymEnv.step returns OrsoEnv.rew_buf (and info['episode_metric']) itself, a buffer "
-    "overwritten in place by the next step: a gymnasium user keeping step results sees them change",
-)
 def test_step_results_are_not_overwritten_by_the_next_step():
     env = gym.make("orso_warp/Cartpole-v0", num_envs=4, device="cpu",
                    reward_file=str(shipped_path("rewards", "cartpole", "action_cost_only.py")))

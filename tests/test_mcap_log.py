@@ -14,9 +14,6 @@ import mujoco
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))  # no installed package yet: import orso_warp from the checkout
-
 from orso_warp.mcap_log import (
     TimelineWriter,
     foxglove_layout,
@@ -28,7 +25,8 @@ from orso_warp.mcap_log import (
     write_timeline,
 )
 
-ANT_XML = ROOT / ".venv/lib/python3.11/site-packages/gymnasium/envs/mujoco/assets/ant.xml"
+ROOT = Path(__file__).resolve().parents[1]
+ANT_XML = ROOT / "envs" / "ant" / "ant.xml"
 
 SHAPES_XML = """
 <mujoco>

@@ -274,11 +274,6 @@ def test_feature_mujoco_warp_cannot_run_is_a_model_error(tmp_path):
         BatchedSim(mjm, 2, "cpu")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BatchedSim wraps only NotImplementedError from mjw.put_model; its ValueError refusals "
-    "(sleep without Newton, dense Jacobian with nv > 60) escape as a bare ValueError (sim.py, BatchedSim.__init__)",
-)
 def test_put_model_value_error_is_a_model_error(tmp_path):
     mjm = load_mjcf(_xml(tmp_path, option='solver="CG"', flags='<flag sleep="enable"/>'))
     with pytest.raises(ModelError, match="MuJoCo Warp cannot run"):

@@ -1,0 +1,257 @@
+"""The ORSO loop end to end on CPU: real MuJoCo Warp cartpole, real rsl-rl PPO, small batches."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from orso_warp.arms import PPOConfig
+from orso_warp.candidates import CandidateError
+from orso_warp.mcap_log import read_mcap, validate_mcap
+from orso_warp.orso import Orso, OrsoConfig
+
+FIXTURES = Path(__file__).parent / "fixtures"
+FAILING = FIXTURES / "failing_rewards"
+SHIPPED = Path(__file__).parents[1] / "rewards" / "cartpole"
+
+
+def candidate_set(folder: Path, files: dict[str, Path]) -> Path:
+    """A candidate folder made of shipped/fixture files under new names."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, src in files.items():
+        (folder / f"{name}.py").write_text(src.read_text())
+    return folder
+
+
+@pytest.fixture(scope="module")
+def planted(tmp_path_factory) -> Path:
+    """One good reward (the human-engineered one) among poor and adversarial shipped candidates."""
+    return candidate_set(tmp_path_factory.mktemp("planted"), {
+        "good": SHIPPED / "human.py",
+        "action_cost_only": SHIPPED / "action_cost_only.py",
+        "fast_cart": SHIPPED / "fast_cart.py",
+        "tilt_seeker": SHIPPED / "tilt_seeker.py",
+    })
+
+
+@pytest.fixture(scope="module")
+def failing(tmp_path_factory) -> Path:
+    """The shipped human reward plus rewards that fail at validation or only later, in training."""
+    files = {p.stem: p for p in FAILING.glob("*.py")} | {"good": SHIPPED / "human.py"}
+    return candidate_set(tmp_path_factory.mktemp("failing"), files)
+
+
+def small_cfg(tmp_path: Path, name: str, **kw) -> OrsoConfig:
+    base = dict(
+        task="cartpole",
+        candidates=None,
+        num_envs=64,
+        n_iters=40,
+        budget=1.0,
+        iters_per_step=1,
+        device="cpu",
+        run_dir=str(tmp_path / name),
+        progress=False,
+        record_episodes=0,
+        validation_envs=8,
+        validation_steps=20,
+        ppo=PPOConfig(num_steps_per_env=16),
+    )
+    return OrsoConfig(**(base | kw))
+
+
+@pytest.mark.parametrize("mode", ["single", "split"])
+def test_planted_cartpole_d3rb_finds_the_good_reward(tmp_path, planted, mode):
+    """One good reward among poor and adversarial ones: D3RB ends on it and spends most compute on it."""
+    cfg = small_cfg(tmp_path, mode, candidates=str(planted), mode=mode, num_blocks=4)
+    summary = Orso(cfg).run()
+    assert summary["best_candidate"] == "good"
+    pulls = {a["name"]: a["pulls"] for a in summary["arms"]}
+    total = sum(pulls.values())
+    assert pulls["good"] == max(pulls.values())
+    # Round robin alone would give each of the 4 arms 25%.
+    assert pulls["good"] / total >= (0.45 if mode == "single" else 0.6), pulls
+    steps = {a["name"]: a["env_steps"] for a in summary["arms"]}
+    assert steps["good"] == max(steps.values())
+    assert summary["env_steps"] == summary["budget_env_steps"]
+
+    rd = Path(cfg.run_dir)
+    history = [json.loads(line) for line in (rd / "history.jsonl").read_text().splitlines()]
+    assert len(history) == summary["selection_steps"]
+    assert all(sum(r["slots"]) == cfg.num_envs for r in history)
+    if mode == "single":
+        assert all(sorted(r["slots"])[-1] == cfg.num_envs for r in history)
+    else:
+        assert any(sum(1 for s in r["slots"] if s) > 1 for r in history)
+    assert "d" in history[-1]["selector"] and "phi" in history[-1]["selector"]
+    # Run-folder outputs a user looks at.
+    for f in ("config.json", "summary.json", "plot.png", "state.pt", "timeline.mcap"):
+        assert (rd / f).is_file(), f
+    assert len(list((rd / "arms").glob("*.pt"))) == 4
+    assert list((rd / "tb").glob("events.out.tfevents.*"))
+    counts = validate_mcap(rd / "timeline.mcap")
+    assert counts["/selection"] == len(history)
+
+
+def test_quarantine_and_rejection(tmp_path, failing):
+    """Rejected at validation with a reason, or quarantined mid-run; the run completes on the rest."""
+    cfg = small_cfg(tmp_path, "q", candidates=str(failing), n_iters=12, selector="round_robin")
+    run = Orso(cfg)
+    validation = json.loads((run.rd.candidates / "validation.json").read_text())
+    assert "no_such_state" in validation["rejected"]["raises_always"]
+    assert "NaN" in validation["rejected"]["nan_always"]
+    assert sorted(validation["valid"]) == ["good", "nan_in_training", "raises_in_training"]
+    assert (run.rd.candidates / "rejected" / "raises_always.py").is_file()
+    summary = run.run()
+    arms = {a["name"]: a for a in summary["arms"]}
+    assert "boom" in arms["raises_in_training"]["quarantined"]
+    assert "NaN" in arms["nan_in_training"]["quarantined"]
+    assert arms["good"]["quarantined"] is None
+    assert summary["best_candidate"] == "good"
+    # After quarantine the slots go to the remaining arm: it gets every later step.
+    history = run.rd.read_history()
+    assert all(r["slots"][run.candidates.index(next(c for c in run.candidates if c.name == "good"))] == 64
+               for r in history[3:])
+    assert summary["env_steps"] == summary["budget_env_steps"]
+
+
+def test_all_invalid_candidates_is_a_clear_error(tmp_path):
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    for name in ("raises_always", "nan_always"):
+        (bad / f"{name}.py").write_text((FAILING / f"{name}.py").read_text())
+    (bad / "imports_os.py").write_text("import os\n\ndef compute_reward(state):\n    return state['cart_pos'], {}\n")
+    with pytest.raises(CandidateError) as e:
+        Orso(small_cfg(tmp_path, "x", candidates=str(bad)))
+    msg = str(e.value)
+    assert "no valid reward candidate among 3" in msg
+    for name in ("raises_always", "nan_always", "imports_os"):
+        assert name in msg
+    assert "os" in msg
+
+
+def test_bad_config_values(tmp_path, planted):
+    for kw, text in [
+        ({"budget": -1.0}, "budget"),
+        ({"num_envs": 0}, "num_envs"),
+        ({"mode": "split", "num_blocks": 5}, "multiple of num_blocks"),
+        ({"utility_gamma": 2.0}, "utility_gamma"),
+    ]:
+        with pytest.raises(ValueError, match=text):
+            Orso(small_cfg(tmp_path, f"c{text}", candidates=str(planted), **kw))
+    with pytest.raises(ValueError, match="unknown selector"):
+        Orso(small_cfg(tmp_path, "sel", candidates=str(planted), selector="thompson"))
+    with pytest.raises(CandidateError, match="not found"):
+        Orso(small_cfg(tmp_path, "nf", candidates=str(tmp_path / "missing")))
+
+
+def test_baselines_human_metric_and_naive(tmp_path, planted):
+    human = Orso(small_cfg(tmp_path, "human", baseline="human", n_iters=4)).run()
+    metric = Orso(small_cfg(tmp_path, "metric", baseline="metric", n_iters=4)).run()
+    assert [a["name"] for a in human["arms"]] == ["human"]
+    assert [a["name"] for a in metric["arms"]] == ["task_metric"]
+    assert human["env_steps"] == metric["env_steps"] == 4 * 64 * 16
+    naive = Orso(
+        small_cfg(tmp_path, "naive", candidates=str(planted), selector="naive", n_iters=3, budget=2.0,
+                  human_run=str(tmp_path / "human"), sparse_run=str(tmp_path / "metric"))
+    ).run()
+    # Eureka-style: each candidate in turn for a full training (3 iterations), budget 2 x 3 = 6.
+    pulls = [a["pulls"] for a in naive["arms"]]
+    assert sorted(pulls, reverse=True) == [3, 3, 0, 0]
+    assert "human_normalised_score" in naive
+    expected = (naive["task_score"] - metric["task_score"]) / abs(human["task_score"] - metric["task_score"])
+    assert naive["human_normalised_score"] == pytest.approx(expected)
+
+
+def _history(rd: Path) -> list[dict]:
+    return [json.loads(line) for line in (rd / "history.jsonl").read_text().splitlines() if line.strip()]
+
+
+def test_resume_after_kill_equals_uninterrupted(tmp_path, planted):
+    """A run SIGKILLed mid-way and resumed has the same selection history as one never interrupted."""
+    common = ["--task", "cartpole", "--candidates", str(planted), "--num-envs", "32", "--n-iters", "10",
+              "--budget", "1", "--iters-per-step", "1", "--device", "cpu", "--no-progress", "--record-episodes",
+              "0", "--validation-envs", "8", "--validation-steps", "20", "--ppo.num-steps-per-env", "8",
+              "--preset", "gpu"]
+    full = tmp_path / "full"
+    killed = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "orso_warp.cli", "train", *common]
+    subprocess.run([*cmd, "--run-dir", str(full)], check=True, capture_output=True, timeout=600)
+    proc = subprocess.Popen([*cmd, "--run-dir", str(killed)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 600
+    while time.time() < deadline:
+        if (killed / "history.jsonl").is_file() and len(_history(killed)) >= 4:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = _history(killed)
+    assert 4 <= len(before) < 10, "the kill must land mid-run"
+
+    summary = Orso.resume(killed).run()
+    a, b = _history(full), _history(killed)
+    assert len(a) == len(b) == 10
+    for ra, rb in zip(a, b):
+        assert ra["allocation"] == rb["allocation"]
+        np.testing.assert_allclose(
+            [u if u is not None else np.nan for u in ra["utility"]],
+            [u if u is not None else np.nan for u in rb["utility"]],
+            rtol=1e-5,
+        )
+    # The rows written before the kill are unchanged by the resume.
+    assert [r["allocation"] for r in before] == [r["allocation"] for r in b[: len(before)]]
+    assert summary["env_steps"] == summary["budget_env_steps"]
+
+
+def test_resume_refuses_missing_and_existing(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        Orso.resume(tmp_path / "nothing")
+    cfg = small_cfg(tmp_path, "once", baseline="human", n_iters=1)
+    Orso(cfg).run()
+    with pytest.raises(FileExistsError):
+        Orso(cfg)
+
+
+def test_best_arm_recorded_to_mcap_and_record_command(tmp_path):
+    cfg = small_cfg(tmp_path, "rec", baseline="human", n_iters=2, record_episodes=2)
+    Orso(cfg).run()
+    episodes = sorted((Path(cfg.run_dir) / "episodes").glob("*.mcap"))
+    assert len(episodes) == 2
+    for ep in episodes:
+        counts = validate_mcap(ep)
+        assert counts["/scene"] == 1 and counts["/tf"] == counts["/reward"] >= 1
+        msgs = read_mcap(ep)
+        times = [t for t, _ in msgs["/tf"]]
+        assert times == sorted(times)
+        assert "upright" in msgs["/reward"][0][1]
+    from orso_warp.cli import main
+
+    main(["record", cfg.run_dir, "--arm", "0", "--episodes", "1", "--device", "cpu"])
+    assert len(list((Path(cfg.run_dir) / "episodes").glob("*.mcap"))) == 2  # overwrote ep0
+    with pytest.raises(SystemExit):
+        main(["record", cfg.run_dir, "--arm", "7"])
+
+
+def test_guard_keeps_rewards_on_device_without_sync(tmp_path):
+    """GuardedReward zeroes non-finite rewards on the device and reports them once per iteration."""
+    from orso_warp.candidates import GuardedReward, candidate_from_code
+
+    code = "import torch\n\ndef compute_reward(state):\n    r = state['x'] / state['y']\n    return r, {'ratio': r}\n"
+    g = GuardedReward(candidate_from_code(code, "ratio"), torch.device("cpu"))
+    ok = {"x": torch.ones(4), "y": torch.ones(4), "actions": torch.zeros(4, 1)}
+    r, _ = g(ok)
+    assert g.failure() is None
+    bad = {"x": torch.zeros(4), "y": torch.zeros(4), "actions": torch.zeros(4, 1)}
+    r, _ = g(bad)
+    assert torch.isfinite(r).all() and (r == 0).all()
+    assert g.failure() == "returned NaN or Inf"
+    means = g.pop_component_means()
+    assert set(means) == {"reward", "ratio"}
