@@ -11,27 +11,16 @@ Both are reported in world-steps/s (env-steps/s x frame_skip) and as a ratio.
 
 from __future__ import annotations
 
+import argparse
 import time
-from dataclasses import dataclass, field
 
 import torch
-import tyro
 import warp as wp
 
 from orso_warp.candidates import load_candidate_file
 from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
 from orso_warp.sim import BatchedSim, load_mjcf
 from orso_warp.task import get_task
-
-
-@dataclass
-class Args:
-    tasks: list[str] = field(default_factory=lambda: ["cartpole", "ant", "humanoid"])
-    worlds: list[int] = field(default_factory=lambda: [1024, 4096, 8192])
-    steps: int = 200
-    """Control steps timed per measurement (after warm-up)."""
-    warmup: int = 20
-    device: str | None = None
 
 
 def _sync(dev: torch.device) -> None:
@@ -69,7 +58,15 @@ def env_loop(task, n: int, steps: int, warmup: int, device: str | None) -> tuple
     return n * steps * task.frame_skip / dt, int(env.unstable_count)
 
 
-def main(args: Args) -> None:
+def main() -> None:
+    # argparse, not tyro: this script also runs on the bare GPU image (torch + the simulator only).
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--tasks", nargs="+", default=["cartpole", "ant", "humanoid"])
+    p.add_argument("--worlds", type=int, nargs="+", default=[1024, 4096, 8192])
+    p.add_argument("--steps", type=int, default=200, help="control steps timed per measurement")
+    p.add_argument("--warmup", type=int, default=20)
+    p.add_argument("--device", default=None)
+    args = p.parse_args()
     dev = "cuda" if args.device is None and wp.get_cuda_device_count() > 0 else (args.device or "cpu")
     name = torch.cuda.get_device_name() if dev.startswith("cuda") else "CPU"
     print(f"device: {name}  date: {time.strftime('%Y-%m-%d')}  steps: {args.steps}")
@@ -85,4 +82,4 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    main()

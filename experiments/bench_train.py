@@ -34,8 +34,9 @@ def sync(run: Orso) -> None:
 
 
 def time_case(cfg: OrsoConfig, steps: int, warmup: int) -> float:
-    """Env-steps/s over ``steps`` timed selection steps."""
+    """Env-steps/s over ``steps`` timed selection steps (TensorBoard logging off: host-side I/O only)."""
     run = Orso(cfg)
+    run._tb_log = lambda *args, **kwargs: None
     for _ in range(warmup):
         run._selection_step()
     sync(run)
@@ -88,26 +89,32 @@ def main() -> None:
     print("| case | K | env-steps/s | cost vs one stock learner |")
     print("|---|---|---|---|")
     base = None
-    rows = []
-    if "one" in args.cases:
-        base = time_case(cfg(baseline="human"), args.steps, args.warmup)
-        rows.append(("one stock learner", 1, base))
-    if "one_batched" in args.cases:
-        rows.append(("one batched learner", 1, time_case(cfg(baseline="human", bank="batched"), args.steps,
-                                                            args.warmup)))
-    for k in args.ks:
-        if "single" in args.cases:
-            rows.append(("ORSO single, stock", k, time_case(cfg(candidates=subset(k)), args.steps, args.warmup)))
-        if "split" in args.cases:
-            rows.append(("ORSO split, stock", k, time_case(cfg(candidates=subset(k), mode="split", num_blocks=k,
-                                                                selector="round_robin"), args.steps, args.warmup)))
-        if "split_batched" in args.cases:
-            rows.append(("ORSO split, batched bank", k,
-                         time_case(cfg(candidates=subset(k), mode="split", num_blocks=k, selector="round_robin",
-                                       bank="batched"), args.steps, args.warmup)))
-    for name, k, rate in rows:
+
+    def case(name: str, k: int, c: OrsoConfig) -> None:
+        """Time one case and print its row at once (a failure is printed, the other cases still run)."""
+        nonlocal base
+        try:
+            rate = time_case(c, args.steps, args.warmup)
+        except Exception as e:  # noqa: BLE001 - a benchmark reports what broke and goes on
+            print(f"| {name} | {k} | failed: {type(e).__name__}: {e} | - |", flush=True)
+            return
+        if base is None and name == "one stock learner":
+            base = rate
         ratio = f"{base / rate:.2f}x" if base else "-"
         print(f"| {name} | {k} | {rate / 1e3:.1f} k | {ratio} |", flush=True)
+
+    if "one" in args.cases:
+        case("one stock learner", 1, cfg(baseline="human"))
+    if "one_batched" in args.cases:
+        case("one batched learner", 1, cfg(baseline="human", bank="batched"))
+    for k in args.ks:
+        split = dict(candidates=subset(k), mode="split", num_blocks=k, selector="round_robin")
+        if "single" in args.cases:
+            case("ORSO single, stock", k, cfg(candidates=subset(k)))
+        if "split" in args.cases:
+            case("ORSO split, stock", k, cfg(**split))
+        if "split_batched" in args.cases:
+            case("ORSO split, batched bank", k, cfg(**split, bank="batched"))
 
 
 if __name__ == "__main__":

@@ -133,6 +133,12 @@ class ArmBank(ABC):
     def load_arm_state_dict(self, arm: int, state: dict) -> None:
         """Inverse of ``arm_state_dict``."""
 
+    @abstractmethod
+    def reset_arm(self, arm: int) -> None:
+        """Replace arm ``arm``'s learner by a fresh one, as a new bank would build it: new random
+        actor/critic weights, empty optimizer state (step count 0), fresh observation normaliser, the
+        configured learning rate. Used when a new candidate set replaces the arms (``rounds.py``)."""
+
     def active_arms(self) -> list[int]:
         return [k for k, s in enumerate(self.slices) if s is not None]
 
@@ -156,12 +162,19 @@ class StockArmBank(ArmBank):
         self.cfg = cfg
         self.device = str(device)
         self._obs_template = obs[:1].clone()
-        self.learners: list[PPO] = []
-        for _ in range(num_arms):
-            env_stub = SimpleNamespace(num_envs=self.num_envs, num_actions=num_actions)
-            self.learners.append(_quiet(PPO.construct_algorithm, obs, env_stub, cfg.rsl_rl_cfg(), self.device))
+        self.learners: list[PPO] = [self._new_learner(obs) for _ in range(num_arms)]
         self.slices = [None] * num_arms
         self._actions = torch.zeros(self.num_envs, num_actions, device=self.device)
+
+    def _new_learner(self, obs: TensorDict) -> PPO:
+        env_stub = SimpleNamespace(num_envs=self.num_envs, num_actions=self.num_actions)
+        return _quiet(PPO.construct_algorithm, obs, env_stub, self.cfg.rsl_rl_cfg(), self.device)
+
+    def reset_arm(self, arm: int) -> None:
+        obs = self._obs_template.expand(self.num_envs).clone()
+        self.learners[arm] = self._new_learner(obs)
+        if self.slices[arm] is not None:  # storage of the new learner is sized for every slot
+            self.set_allocation(self.slices)
 
     def set_allocation(self, slices: list[slice | None]) -> None:
         assert len(slices) == self.num_arms

@@ -311,6 +311,23 @@ class BatchedArmBank(ArmBank):
         self.adam_step[arm] = step
         self.learning_rate[arm] = float(state.get("learning_rate", opt.param_groups[0]["lr"]))
 
+    @torch.no_grad()
+    def reset_arm(self, arm: int) -> None:
+        """Fresh learner in arm ``arm`` (in place: captured graphs keep their addresses)."""
+        actor, critic = self._new_models()
+        self._import_models(arm, actor, critic)
+        if not self.cfg.obs_normalization:  # _import_models copies the normaliser only when it is used
+            for nz in self.norm.values():
+                nz["mean"][arm].zero_()
+                nz["var"][arm].fill_(1.0)
+                nz["std"][arm].fill_(1.0)
+                nz["count"][arm].zero_()
+        self.exp_avg[arm].zero_()
+        self.exp_avg_sq[arm].zero_()
+        self.adam_step[arm] = 0.0
+        self.learning_rate[arm] = float(self.cfg.learning_rate)
+        self.old_std[arm].fill_(1.0)
+
     def policy(self, arm: int) -> torch.nn.Module:
         """rsl-rl ``MLPModel`` actor with arm ``arm``'s weights and normaliser (usable without orso-warp)."""
         return self._export_models(arm)[0]

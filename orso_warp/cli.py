@@ -12,12 +12,14 @@ from typing import Annotated, Literal
 
 import tyro
 
+from orso_warp.generate.llm import LLMConfig
 from orso_warp.orso import Orso, OrsoConfig
+from orso_warp.run_dir import json_safe
 
 log = logging.getLogger("orso_warp")
 
 # The reduced preset for machines without CUDA: a few minutes on two cores instead of hours on a GPU.
-CPU_PRESET = {"num_envs": 64, "n_iters": 50, "budget": 2.0, "validation_envs": 8, "validation_steps": 20}
+CPU_PRESET = {"num_envs": 64, "n_iters": 20, "budget": 1.0, "validation_envs": 8, "validation_steps": 20}
 
 
 @dataclass
@@ -36,9 +38,11 @@ class Record:
 
     run_dir: tyro.conf.Positional[str]
     arm: str = "best"
-    """best (from summary.json) or an arm index."""
+    """best (from summary.json: the best over every candidate set) or an arm index."""
     episodes: int = 1
     device: str | None = None
+    round: int | None = None
+    """With --arm ID: the candidate set the arm belongs to (--generator runs; default: the last one)."""
 
 
 @dataclass
@@ -50,11 +54,8 @@ class Generate:
     k: Annotated[int, tyro.conf.arg(aliases=["-k"])] = 16
     out: str = "rewards/generated"
     seed: int = 0
-    base_url: str = "https://api.openai.com/v1"
-    """OpenAI-compatible chat-completions endpoint (OpenAI, vLLM, Ollama, ...)."""
-    model: str = "gpt-4o-mini"
-    api_key_env: str = "OPENAI_API_KEY"
-    """Environment variable holding the API key."""
+    llm: LLMConfig = dataclasses.field(default_factory=LLMConfig)
+    """--generator llm: the OpenAI-compatible endpoint (OpenAI, vLLM, Ollama, ...) and its settings."""
 
 
 @dataclass
@@ -98,14 +99,14 @@ def run_train(cmd: Train) -> dict:
     print(f"[orso] run folder: {run.rd.path}  device: {run.device}  arms: {run.K} "
           f"({', '.join(c.name for c in run.candidates)})", file=sys.stderr)
     summary = run.run()
-    print(json.dumps(summary, indent=2, default=str))
+    print(json.dumps(json_safe(summary), indent=2, default=str))  # as summary.json: NaN -> null
     return summary
 
 
 def run_record(cmd: Record) -> list[Path]:
     from orso_warp.record import record_run_dir
 
-    paths = record_run_dir(cmd.run_dir, cmd.arm, cmd.episodes, cmd.device)
+    paths = record_run_dir(cmd.run_dir, cmd.arm, cmd.episodes, cmd.device, cmd.round)
     for p in paths:
         print(p)
     return paths
@@ -114,14 +115,12 @@ def run_record(cmd: Record) -> list[Path]:
 def run_generate(cmd: Generate) -> list[Path]:
     from orso_warp.candidates import validator_for
     from orso_warp.generate import generate_candidates
-    from orso_warp.generate.llm import LLMConfig
     from orso_warp.task import get_task
 
     task = get_task(cmd.task)
     out = Path(cmd.out)
-    llm_cfg = LLMConfig(base_url=cmd.base_url, model=cmd.model, api_key_env=cmd.api_key_env)
     validate = validator_for(task, out / "_validation")
-    paths = generate_candidates(task, cmd.generator, cmd.k, out, cmd.seed, llm_cfg if cmd.generator == "llm" else None,
+    paths = generate_candidates(task, cmd.generator, cmd.k, out, cmd.seed, cmd.llm if cmd.generator == "llm" else None,
                                 validate)
     print(f"wrote {len(paths)} candidates to {out}")
     return paths

@@ -10,6 +10,11 @@ Read top to bottom:
    N PPO iterations of every arm that has slots -> per-arm utility from the task metric of its own
    episodes (never its reward) -> selector update -> history row, checkpoint, progress.
 4. Outputs in the run folder (see ``run_dir.py``), and ``--resume`` from the last completed step.
+5. Iterative improvement (``--generator parametric|llm --rounds R``): before each step, if the
+   current candidate set is done (``rounds.round_trigger``: an arm reached n_iters, or the paper's
+   regret test against the best-so-far), a new set of K candidates is generated (half from scratch,
+   half conditioned on the best so far) and replaces every arm by a fresh learner
+   (``_new_round``). The best-so-far across rounds is kept (``best_overall``, ``RUN_DIR/best/``).
 """
 
 from __future__ import annotations
@@ -27,16 +32,20 @@ from typing import Literal
 import numpy as np
 import torch
 
+from orso_warp import rounds
 from orso_warp.arms import ArmBank, PPOConfig, StockArmBank
 from orso_warp.candidates import (
     CandidateError,
     GuardedReward,
     RewardCandidate,
     candidate_files,
+    candidate_from_code,
     metric_candidate_code,
     validate_candidates,
+    validator_for,
 )
 from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
+from orso_warp.generate.llm import LLMConfig
 from orso_warp.run_dir import RunDir, atomic_torch_save, atomic_write_json, json_safe
 from orso_warp.selectors import Selector, make_selector, weighted_step_utility
 from orso_warp.task import get_task
@@ -90,6 +99,12 @@ class OrsoConfig:
     sparse_run: str | None = None
     """Run folder of a --baseline metric run (the 'sparse' score of the normalisation)."""
     progress: bool = True
+    generator: Literal["none", "parametric", "llm"] = "none"
+    """Iterative improvement: how new candidate sets are made within the run (none: keep the first set)."""
+    rounds: int = 1
+    """Most candidate sets per run (the first set included): rounds - 1 regenerations at most."""
+    llm: LLMConfig = field(default_factory=LLMConfig)
+    """--generator llm: the OpenAI-compatible endpoint (OpenAI, vLLM, Ollama, ...) and its sampling/retry settings."""
 
     def validate(self) -> None:
         def bad(msg: str):
@@ -113,6 +128,14 @@ class OrsoConfig:
             bad(f"bank must be 'stock' or 'batched', got {self.bank!r}")
         if self.ppo.num_steps_per_env < 1 or self.ppo.num_mini_batches < 1:
             bad("ppo.num_steps_per_env and ppo.num_mini_batches must be >= 1")
+        if self.generator not in ("none", "parametric", "llm"):
+            bad(f"generator must be 'none', 'parametric' or 'llm', got {self.generator!r}")
+        if self.rounds < 1:
+            bad(f"rounds must be >= 1, got {self.rounds}")
+        if self.rounds > 1 and self.generator == "none":
+            bad("rounds > 1 needs --generator parametric or llm (new candidate sets must come from somewhere)")
+        if self.generator != "none" and self.baseline != "none":
+            bad(f"--generator {self.generator} makes new candidate sets; it cannot run with --baseline {self.baseline}")
 
     @property
     def steps_per_selection(self) -> int:
@@ -127,7 +150,8 @@ class OrsoConfig:
         ppo = d.pop("ppo", {})
         if "hidden_dims" in ppo:
             ppo["hidden_dims"] = tuple(ppo["hidden_dims"])
-        return OrsoConfig(**d, ppo=PPOConfig(**ppo))
+        llm = d.pop("llm", {})
+        return OrsoConfig(**d, ppo=PPOConfig(**ppo), llm=LLMConfig(**llm))
 
 
 @dataclass
@@ -145,12 +169,16 @@ class ArmStats:
     recent: deque = field(default_factory=lambda: deque(maxlen=256))
     """(sum, count) of the task metric of the episodes that ended in each recent iteration."""
     last_utility: float = float("nan")
+    utilities: list[float] = field(default_factory=list)
+    """Finite utility (wacs) of every selection step the arm took part in: its learning curve for the
+    regret trigger (rounds.py)."""
 
 
 class Orso:
     """An ORSO run. ``Orso(cfg).run()``; ``Orso.resume(run_dir).run()`` continues a killed run."""
 
-    def __init__(self, cfg: OrsoConfig, run_dir: RunDir | None = None, resuming: bool = False):
+    def __init__(self, cfg: OrsoConfig, run_dir: RunDir | None = None, resuming: bool = False,
+                 start_round: int = 0):
         cfg.validate()
         self.cfg = cfg
         self.task = get_task(cfg.task)
@@ -164,8 +192,25 @@ class Orso:
                 raise FileExistsError(f"{self.rd.path} already holds a run; use --resume or another --run-dir")
             atomic_write_json(self.rd.config, cfg.to_dict())
 
+        if cfg.generator == "llm" and cfg.rounds > 1 and not resuming:
+            from orso_warp.generate.llm import ChatClient, LLMError
+
+            try:  # a missing key or bad URL must fail now, not hours into the run
+                ChatClient(cfg.llm)
+            except LLMError as e:
+                raise ValueError(f"--generator llm: {e}") from None
+
         torch.manual_seed(cfg.seed)
-        self.candidates = self._load_candidates(resuming)
+        self.round = start_round
+        """Index of the current candidate set (0: the set the run started with)."""
+        self.generation_attempts = start_round
+        """New sets tried so far, failed ones included (at most rounds - 1)."""
+        self.prev_best: dict | None = None
+        """Best arm of the earlier rounds (see ``best_overall``); None in round 0."""
+        self.round_events: list[dict] = []
+        """One entry per generation attempt: trigger, outcome, new candidates or the error."""
+        self._pending_events: list[dict] = []
+        self.candidates = self._load_candidates(resuming) if start_round == 0 else self._load_round(start_round)
         self.K = len(self.candidates)
 
         self.env = OrsoEnv(self.task, EnvConfig(num_envs=cfg.num_envs, device=cfg.device, seed=cfg.seed))
@@ -174,6 +219,7 @@ class Orso:
         self.bank = self._make_bank()
         self.selector = self._make_selector()
         self.arms = [ArmStats(c.name) for c in self.candidates]
+        self._mark_unused_arms()
 
         # Per-iteration task-metric aggregation on the device: sums/counts per arm via slot_arm.
         n = cfg.num_envs
@@ -212,6 +258,8 @@ class Orso:
             if folder is None:
                 raise CandidateError(f"task {task.name!r} ships no candidate set; pass --candidates DIR")
             codes = {p.stem: p.read_text() for p in candidate_files(folder)}
+            if (folder / "candidates.json").is_file() and not resuming:  # generator manifest: params for rounds
+                shutil.copyfile(folder / "candidates.json", self.rd.candidates / "candidates.json")
         report = validate_candidates(
             codes,
             task,
@@ -235,6 +283,28 @@ class Orso:
             raise CandidateError(f"no valid reward candidate among {len(codes)}:\n{lines}")
         return report.valid
 
+    def _load_round(self, r: int) -> list[RewardCandidate]:
+        """Resume inside round r > 0: its candidate set, re-read from its folder (validated when built)."""
+        folder = rounds.candidates_dir(self.rd, r)
+        info = json.loads((folder / "validation.json").read_text())
+        cands = [candidate_from_code((folder / f"{n}.py").read_text(), n, str(folder / f"{n}.py"))
+                 for n in info["valid"]]
+        return self._pad(cands, int(info["num_arms"]))
+
+    @staticmethod
+    def _pad(cands: list[RewardCandidate], num_arms: int) -> list[RewardCandidate]:
+        """A new set with fewer valid candidates than arms: the extra arms hold a placeholder and are retired."""
+        def zero(state):
+            return torch.zeros(state["actions"].shape[0], device=state["actions"].device), {}
+
+        return cands + [RewardCandidate(f"unused{k}", "", zero, "no candidate") for k in range(len(cands), num_arms)]
+
+    def _mark_unused_arms(self) -> None:
+        for k, c in enumerate(self.candidates):
+            if c.source == "no candidate":
+                self.arms[k].quarantined = f"no valid candidate for this arm in round {self.round}"
+                self.selector.retire(k)
+
     def _make_bank(self) -> ArmBank:
         if self.cfg.bank == "batched":
             from orso_warp.batched_bank import BatchedArmBank
@@ -251,7 +321,7 @@ class Orso:
             # Eureka-style: each candidate gets one full training (n_iters) before the next.
             blocks = self.cfg.num_blocks if self.cfg.mode == "split" else 1
             kwargs["steps_per_arm"] = math.ceil(self.cfg.n_iters / self.cfg.steps_per_selection) * blocks
-        return make_selector(self.cfg.selector, self.K, seed=self.cfg.seed, **kwargs)
+        return make_selector(self.cfg.selector, self.K, seed=self.cfg.seed + self.round, **kwargs)
 
     # -- allocation -------------------------------------------------------------------------------
     def _choose_blocks(self) -> np.ndarray:
@@ -353,6 +423,7 @@ class Orso:
         progress = RunProgress(self, enabled=cfg.progress)
         with progress:
             while self.total_env_steps < self.budget_env_steps:
+                self._maybe_new_round()
                 if all(a.quarantined for a in self.arms):
                     log.error("every arm is quarantined; stopping")
                     break
@@ -360,6 +431,9 @@ class Orso:
                 row = self._selection_step()
                 self.wall_time += time.perf_counter() - t0
                 row["wall_time"] = self.wall_time
+                if self._pending_events:  # generation attempts made right before this step
+                    row["generation"] = self._pending_events
+                    self._pending_events = []
                 self.history.append(row)
                 self.rd.append_history(row)
                 self._checkpoint()
@@ -412,9 +486,12 @@ class Orso:
             u = weighted_step_utility(cs[k], cfg.utility_gamma)
             utilities[k] = u
             st.last_utility = u
+            if math.isfinite(u):
+                st.utilities.append(u)
             self.selector.update(k, u, pulls=int(blocks[k]))
         row = {
             "step": self.step_index,
+            "round": self.round,
             "env_steps": self.total_env_steps,
             "allocation": [int(b) for b in blocks],
             "slots": [0 if sl is None else sl.stop - sl.start for sl in slices],
@@ -427,6 +504,139 @@ class Orso:
         }
         self.step_index += 1
         return row
+
+    # -- iterative improvement: new candidate sets --------------------------------------------------
+    def _maybe_new_round(self) -> None:
+        """Start a new candidate set when the current one is done and rounds (and budget) remain."""
+        cfg = self.cfg
+        if cfg.generator == "none" or self.generation_attempts >= cfg.rounds - 1:
+            return
+        if self.total_env_steps >= self.budget_env_steps:
+            return
+        best_utilities = self.prev_best["utilities"] if self.prev_best else None
+        reason = rounds.round_trigger(self.arms, cfg.n_iters, best_utilities, every_arm=cfg.selector == "naive")
+        if reason is not None:
+            self._new_round(reason)
+
+    def _new_round(self, reason: str) -> None:
+        """Generate round r + 1's set; on success replace every arm, on failure keep the current set.
+
+        Every attempt uses one of the rounds - 1 regenerations and is checkpointed with its outcome,
+        so a resumed run neither repeats it nor loses it.
+        """
+        r = self.round + 1
+        self.generation_attempts += 1
+        best = self.best_overall()
+        event = {"round": r, "step": self.step_index, "env_steps": self.total_env_steps, "trigger": reason,
+                 "generator": self.cfg.generator,
+                 "best": {"name": best["name"], "round": best["round"], "estimate": best["estimate"]}}
+        log.info("round %d: trigger %s at step %d; generating %d %s candidates (best so far: %s, round %d)",
+                 r, reason, self.step_index, self.K, self.cfg.generator, best["name"], best["round"])
+        t0 = time.perf_counter()
+        try:
+            new = self._generate_set(r, best)
+            if not new.candidates:
+                lines = "; ".join(f"{n}: {why}" for n, why in new.rejected.items()) or "no samples"
+                raise CandidateError(f"no valid candidate among {len(new.codes)} generated ({lines})")
+        except Exception as e:  # an LLM outage or a bad set must not end a long run: keep the current set
+            event |= {"status": "failed", "error": f"{type(e).__name__}: {e}",
+                      "seconds": time.perf_counter() - t0}
+            log.error("round %d: candidate generation failed (%s: %s); continuing with the current set "
+                      "(round %d)", r, type(e).__name__, e, self.round)
+            self.round_events.append(event)
+            self._pending_events.append(event)
+            self._checkpoint()
+            return
+        if best["round"] == self.round:  # the best so far is an arm that is about to be replaced
+            self._save_best(best)
+        self.prev_best = best
+        rounds.write_round(rounds.candidates_dir(self.rd, r), new, self.K, best)
+        valid = [candidate_from_code(c.code, c.name, str(rounds.candidates_dir(self.rd, r) / f"{c.name}.py"))
+                 for c in new.candidates]
+        self._install_set(r, self._pad(valid, self.K))
+        event |= {"status": "ok", "seconds": time.perf_counter() - t0,
+                  "candidates": [c.name for c in new.candidates],
+                  "roles": {c.name: new.roles.get(c.name) for c in new.candidates},
+                  "rejected": new.rejected, "note": new.note}
+        log.info("round %d: %d candidates (%s), %d rejected", r, len(new.candidates),
+                 ", ".join(c.name for c in new.candidates), len(new.rejected))
+        self.round_events.append(event)
+        self._pending_events.append(event)
+        self._checkpoint()
+
+    def _generate_set(self, r: int, best: dict) -> rounds.NewSet:
+        cfg = self.cfg
+        validate = validator_for(self.task, self.rd.path / "validation", num_envs=cfg.validation_envs,
+                                 steps=cfg.validation_steps)
+        if cfg.generator == "parametric":
+            parent = None
+            if best.get("params"):
+                from orso_warp.generate import Candidate
+
+                parent = Candidate(best["name"], best["code"], dict(best["params"]), "parametric")
+            offset = r * 10 ** max(2, len(str(self.K - 1)))  # unique names across rounds: cartpole_p100, ...
+            return rounds.build_parametric_set(self.task, self.K, cfg.seed + 1000 * r, parent, validate, offset)
+        from orso_warp.generate.llm import LLMGenerator
+
+        gen = LLMGenerator(self.task, cfg.llm, self.rd.path / "llm_log", validate)
+        return rounds.build_llm_set(gen, self.K, best["code"], rounds.feedback_for(best, self.history))
+
+    def _install_set(self, r: int, cands: list[RewardCandidate]) -> None:
+        """Round r's set replaces the arms: new guards, fresh learners, selector, stats and env slots."""
+        self.round = r
+        self.candidates = cands
+        self.guards = [GuardedReward(c, self.device) for c in cands]
+        for k in range(self.K):
+            self.bank.reset_arm(k)
+        self.selector = self._make_selector()
+        self.arms = [ArmStats(c.name) for c in cands]
+        self._mark_unused_arms()
+        self.saved_env_states = {}
+        self.active_single = None
+        self.slot_arm.fill_(-1)
+        self.obs = self.env.reset_all()
+
+    def _candidate_params(self, k: int) -> dict | None:
+        entry = rounds.manifest_entry(rounds.candidates_dir(self.rd, self.round), self.candidates[k].name)
+        if entry and entry.get("origin") == "parametric" and entry.get("params"):
+            return dict(entry["params"])
+        return None
+
+    def _current_best(self) -> dict:
+        """The current set's best arm (the selector's, see ``best_arm``) as a best-so-far record."""
+        k = self.best_arm()
+        st = self.arms[k]
+        sel = self.selector.state()
+        mean = float(sel["mean"][k]) if sel["count"][k] > 0 else -math.inf
+        curve = [v for _, v in st.curve]
+        return {
+            "round": self.round, "arm": k, "name": st.name, "code": self.candidates[k].code,
+            "estimate": mean if math.isfinite(mean) else -math.inf,
+            "last_utility": st.last_utility, "score_max": max(curve) if curve else None,
+            "utilities": list(st.utilities), "curve": curve, "params": self._candidate_params(k),
+            "env_steps": st.env_steps, "checkpoint": None,
+        }  # fmt: skip
+
+    def best_overall(self) -> dict:
+        """Best arm over every round so far: the current set's best unless an earlier round's best
+        has a higher selector estimate (ties keep the earlier one)."""
+        cur = self._current_best()
+        if self.prev_best is None or cur["estimate"] > self.prev_best["estimate"]:
+            return cur
+        return self.prev_best
+
+    def _save_best(self, best: dict) -> None:
+        """Copy a live arm's checkpoint and code to RUN_DIR/best/ (the record then points there)."""
+        folder = rounds.best_dir(self.rd)
+        folder.mkdir(exist_ok=True)
+        tag = f"round{best['round']}_{best['arm']}_{best['name']}"
+        ck = self.bank.arm_state_dict(best["arm"]) | {"iter": self.arms[best["arm"]].iterations,
+                                                      "reward_name": best["name"]}
+        atomic_torch_save(folder / f"{tag}.pt", ck)
+        (folder / f"{tag}.py").write_text(best["code"])
+        best["checkpoint"] = f"best/{tag}.pt"
+        info = {k: v for k, v in best.items() if k not in ("utilities", "curve")}
+        atomic_write_json(folder / "best.json", json_safe(info))
 
     # -- logging, checkpoints, outputs ----------------------------------------------------------------
     def _tb_log(self, arm: int, cs: float, losses: dict, comps: dict) -> None:
@@ -460,11 +670,21 @@ class Orso:
             "guard_errors": [g.error for g in self.guards],
             "torch_rng": torch.get_rng_state(),
             "cuda_rng": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None,
+            "round": self.round,
+            "generation_attempts": self.generation_attempts,
+            "prev_best": self.prev_best,
+            "round_events": self.round_events,
+            "pending_events": self._pending_events,
         }
         atomic_torch_save(self.rd.state, state)
         for k in range(self.K):
-            ck = self.bank.arm_state_dict(k) | {"iter": self.arms[k].iterations, "reward_name": self.arms[k].name}
-            atomic_torch_save(self.rd.arm_checkpoint(k, self.arms[k].name), ck)
+            if self.candidates[k].source == "no candidate":
+                continue
+            ck = self.bank.arm_state_dict(k) | {"iter": self.arms[k].iterations, "reward_name": self.arms[k].name,
+                                                "round": self.round}
+            path = rounds.arm_checkpoint(self.rd, k, self.arms[k].name, self.round)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_torch_save(path, ck)
 
     def _restore(self, state: dict) -> None:
         dev = self.device
@@ -491,6 +711,10 @@ class Orso:
         if state["cuda_rng"] is not None:
             torch.cuda.set_rng_state_all(state["cuda_rng"])
         self.obs = self.env.get_observations()
+        self.generation_attempts = state.get("generation_attempts", 0)
+        self.prev_best = state.get("prev_best")
+        self.round_events = list(state.get("round_events", []))
+        self._pending_events = list(state.get("pending_events", []))
         self.history = self.rd.truncate_history(self.step_index)
 
     @classmethod
@@ -500,9 +724,11 @@ class Orso:
         if not rd.exists():
             raise FileNotFoundError(f"no run to resume in {run_dir} (config.json missing)")
         cfg = OrsoConfig.from_dict(json.loads(rd.config.read_text()) | overrides)
-        run = cls(cfg, rd, resuming=True)
-        if rd.state.is_file():
-            run._restore(torch.load(rd.state, weights_only=False))
+        state = torch.load(rd.state, weights_only=False) if rd.state.is_file() else None
+        # The current candidate set is re-read from its round's folder (round 0: candidates/).
+        run = cls(cfg, rd, resuming=True, start_round=state.get("round", 0) if state else 0)
+        if state is not None:
+            run._restore(state)
         else:
             rd.truncate_history(0)
         return run
@@ -512,6 +738,7 @@ class Orso:
 
         records = [
             {k: r[k] for k in ("step", "env_steps", "allocation", "slots", "utility", "selector")}
+            | {"round": r.get("round", 0)}
             | {"estimates": r["selector"].get("mean"), "pulls": r["selector"].get("pulls")}
             for r in self.history
         ]
@@ -525,19 +752,24 @@ class Orso:
         return int(best)
 
     def finish(self) -> dict:
-        best = self.best_arm()
-        st = self.arms[best]
-        curve = [v for _, v in st.curve]
+        best = self.best_overall()  # over every round; the current set's own best when rounds == 1
+        if best["round"] == self.round:
+            self._save_best(best)
         summary = {
             "task": self.task.name,
             "metric": self.task.metric_doc,
             "selector": self.cfg.selector,
             "mode": self.cfg.mode,
             "baseline": self.cfg.baseline,
-            "best_arm": best,
-            "best_candidate": st.name,
-            "task_score": st.last_utility,
-            "task_score_max": max(curve) if curve else None,
+            "best_arm": best["arm"],
+            "best_candidate": best["name"],
+            "best_round": best["round"],
+            "best_estimate": best["estimate"],
+            "best_checkpoint": best["checkpoint"],
+            "task_score": best["last_utility"],
+            "task_score_max": best["score_max"],
+            "round": self.round,
+            "generation": self.round_events,
             "env_steps": self.total_env_steps,
             "budget_env_steps": self.budget_env_steps,
             "wall_time_s": self.wall_time,
@@ -556,9 +788,13 @@ class Orso:
         if self._tb is not None:
             self._tb.close()
         if self.cfg.record_episodes > 0:
-            from orso_warp.record import record_arm
+            from orso_warp.record import record_arm, record_checkpoint
 
-            record_arm(self, best, self.cfg.record_episodes)
+            if best["round"] == self.round:
+                record_arm(self, best["arm"], self.cfg.record_episodes)
+            else:  # the overall best is an arm of an earlier round: replay its saved checkpoint
+                record_checkpoint(self.rd, best, self.cfg.record_episodes, device=self.cfg.device,
+                                  seed=self.cfg.seed + 1)
         return summary
 
     def close(self) -> None:

@@ -1,7 +1,8 @@
 """Roll out an arm's policy (deterministic actions) and write one MCAP file per episode.
 
 Poses are buffered on the device during the rollout, (T, worlds, nbody, 3/4), and leave it once
-at the end; each world plays one episode. Files: RUN_DIR/episodes/arm<k>_<name>_ep<i>.mcap.
+at the end; each world plays one episode. Files: RUN_DIR/episodes/arm<k>_<name>_ep<i>.mcap
+(``round<r>_arm<k>_<name>_ep<i>.mcap`` for an arm of candidate set r > 0).
 """
 
 from __future__ import annotations
@@ -111,41 +112,86 @@ def record_arm(run, arm: int, episodes: int) -> list[Path]:
     """Called at the end of ``train``: record the best arm of a live run."""
     bank = run.bank
     cand = run.candidates[arm]
-    meta = {"task": run.task.name, "arm": str(arm), "candidate": cand.name, "reward_code": cand.code,
+    r = getattr(run, "round", 0)
+    meta = {"task": run.task.name, "arm": str(arm), "round": str(r), "candidate": cand.name, "reward_code": cand.code,
             "config": json.dumps(run.cfg.to_dict(), default=str)}
     return rollout_and_write(run.task, lambda obs: bank.act_inference(obs, arm), cand, episodes,
-                             run.rd.episodes, f"arm{arm}_{cand.name}", meta, device=run.cfg.device,
+                             run.rd.episodes, _prefix(arm, cand.name, r), meta, device=run.cfg.device,
                              seed=run.cfg.seed + 1)
 
 
-def record_run_dir(run_dir: str | Path, arm: str | int = "best", episodes: int = 1,
-                   device: str | None = None) -> list[Path]:
-    """``orso-warp record RUN_DIR``: rebuild an arm's policy from its rsl-rl checkpoint and record it."""
-    rd = RunDir(run_dir)
-    if not rd.exists():
-        raise FileNotFoundError(f"{run_dir} is not a run folder (config.json missing)")
-    cfg = json.loads(rd.config.read_text())
-    names = json.loads((rd.candidates / "validation.json").read_text())["valid"]
-    if arm == "best":
-        if not rd.summary.is_file():
-            raise FileNotFoundError(f"{rd.summary} missing: the run has not finished; pass --arm ID")
-        arm_id = int(json.loads(rd.summary.read_text())["best_arm"])
-    else:
-        arm_id = int(arm)
-        if not 0 <= arm_id < len(names):
-            raise ValueError(f"arm {arm_id} out of range: the run has {len(names)} arms (0..{len(names) - 1})")
-    name = names[arm_id]
-    ckpt_path = rd.arm_checkpoint(arm_id, name)
-    if not ckpt_path.is_file():
-        raise FileNotFoundError(f"no checkpoint for arm {arm_id} ({name}): {ckpt_path}")
-    task = get_task(cfg["task"])
-    cand = candidate_from_code((rd.candidates / f"{name}.py").read_text(), name)
+def _policy_from_checkpoint(task: Task, cfg: dict, ckpt_path: Path, device: str | None):
+    """A deterministic policy rebuilt from an arm's rsl-rl checkpoint (a one-arm stock bank)."""
     ppo = cfg.get("ppo", {})
     ppo_cfg = PPOConfig(**{**ppo, "hidden_dims": tuple(ppo.get("hidden_dims", PPOConfig().hidden_dims))})
     probe = OrsoEnv(task, EnvConfig(num_envs=1, device=device, use_cuda_graph=False))
     bank = StockArmBank(1, probe.get_observations(), probe.num_actions, ppo_cfg, probe.device)
     bank.load_arm_state_dict(0, torch.load(ckpt_path, weights_only=False, map_location=probe.device))
-    meta = {"task": task.name, "arm": str(arm_id), "candidate": name, "reward_code": cand.code,
-            "config": json.dumps(cfg)}
-    return rollout_and_write(task, lambda obs: bank.act_inference(obs, 0), cand, episodes, rd.episodes,
-                             f"arm{arm_id}_{name}", meta, device=device)
+    return lambda obs: bank.act_inference(obs, 0)
+
+
+def _prefix(arm: int, name: str, round_index: int) -> str:
+    return f"arm{arm}_{name}" if round_index == 0 else f"round{round_index}_arm{arm}_{name}"
+
+
+def record_checkpoint(rd: RunDir, best: dict, episodes: int, device: str | None = None, seed: int = 0) -> list[Path]:
+    """Record the best-so-far of an earlier round from its copy under RUN_DIR/best/ (end of ``train``)."""
+    cfg = json.loads(rd.config.read_text())
+    task = get_task(cfg["task"])
+    cand = candidate_from_code(best["code"], best["name"])
+    policy = _policy_from_checkpoint(task, cfg, rd.path / best["checkpoint"], device)
+    meta = {"task": task.name, "arm": str(best["arm"]), "round": str(best["round"]), "candidate": cand.name,
+            "reward_code": cand.code, "config": json.dumps(cfg)}
+    return rollout_and_write(task, policy, cand, episodes, rd.episodes, _prefix(best["arm"], cand.name, best["round"]),
+                             meta, device=device, seed=seed)
+
+
+def record_run_dir(run_dir: str | Path, arm: str | int = "best", episodes: int = 1,
+                   device: str | None = None, round_index: int | None = None) -> list[Path]:
+    """``orso-warp record RUN_DIR``: rebuild an arm's policy from its rsl-rl checkpoint and record it.
+
+    ``arm="best"``: the run's overall best (``summary.json``; its copy under ``best/`` when the run has
+    one). An arm index refers to candidate set ``round_index`` (default: the run's last one).
+    """
+    from orso_warp import rounds
+
+    rd = RunDir(run_dir)
+    if not rd.exists():
+        raise FileNotFoundError(f"{run_dir} is not a run folder (config.json missing)")
+    cfg = json.loads(rd.config.read_text())
+    summary = json.loads(rd.summary.read_text()) if rd.summary.is_file() else None
+    if arm == "best":
+        if summary is None:
+            raise FileNotFoundError(f"{rd.summary} missing: the run has not finished; pass --arm ID")
+        arm_id = int(summary["best_arm"])
+        round_index = int(summary.get("best_round", 0))
+        best_ck = summary.get("best_checkpoint")
+    else:
+        arm_id = int(arm)
+        if round_index is None:
+            if summary is not None:
+                round_index = int(summary.get("round", 0))
+            elif rd.state.is_file():
+                round_index = int(torch.load(rd.state, weights_only=False).get("round", 0))
+            else:
+                round_index = 0
+        best_ck = None
+    folder = rounds.candidates_dir(rd, round_index)
+    if not (folder / "validation.json").is_file():
+        raise FileNotFoundError(f"no candidate set for round {round_index}: {folder / 'validation.json'}")
+    names = json.loads((folder / "validation.json").read_text())["valid"]
+    if not 0 <= arm_id < len(names):
+        raise ValueError(f"arm {arm_id} out of range: round {round_index} has {len(names)} arms "
+                         f"(0..{len(names) - 1})")
+    name = names[arm_id]
+    ckpt_path = rd.path / best_ck if best_ck and (rd.path / best_ck).is_file() else \
+        rounds.arm_checkpoint(rd, arm_id, name, round_index)
+    if not ckpt_path.is_file():
+        raise FileNotFoundError(f"no checkpoint for arm {arm_id} ({name}): {ckpt_path}")
+    task = get_task(cfg["task"])
+    cand = candidate_from_code((folder / f"{name}.py").read_text(), name)
+    policy = _policy_from_checkpoint(task, cfg, ckpt_path, device)
+    meta = {"task": task.name, "arm": str(arm_id), "round": str(round_index), "candidate": name,
+            "reward_code": cand.code, "config": json.dumps(cfg)}
+    return rollout_and_write(task, policy, cand, episodes, rd.episodes, _prefix(arm_id, name, round_index), meta,
+                             device=device)

@@ -1,0 +1,256 @@
+"""Iterative improvement inside one ORSO run: when a new candidate set is due, and how it is built.
+
+The loop (``orso.py``) keeps one candidate set (a *round*) at a time. Before every selection step it
+asks :func:`round_trigger` whether the current set is done; if so, and rounds and budget remain, it
+builds a new set of K candidates here (:func:`build_parametric_set` / :func:`build_llm_set`), half
+from scratch and half conditioned on the best candidate so far, validates them through the same
+sandbox path as the first set (``candidates.validator_for``), and replaces every arm by a fresh
+learner on a new candidate.
+
+Triggers (checked in this order; the first that holds starts a new set):
+
+``"n_iters"``
+    Some arm's policy has had a full training: ``ArmStats.iterations >= n_iters``. (Selector
+    ``naive``, Eureka-style: every live arm has had its full training.)
+``"regret"``
+    Only from round 1 on. Let the *best-so-far* be the best arm of the earlier rounds (by selector
+    estimate, see ``Orso.best_overall``), ``b = (b_1, ..., b_L)`` its learning curve (the finite
+    per-selection-step utilities, wacs, it received) and ``ms = max(b)``. For a live arm i of the
+    current round with finite step utilities ``u_1..u_n`` (``n = n_i >= 1``) define its regret
+    against that curve, step for step from the start of training (the curve held at its last value
+    past its end)::
+
+        R_i = sum_{t=1..n} (b_min(t, L) - u_t)
+
+    The trigger fires when there is at least one live arm and *every* live arm has ``n_i >= 1``,
+    ``R_i > |ms| * sqrt(n_i)`` and ``max_t u_t <= ms`` (none beats the best-so-far max score).
+``"all_quarantined"``
+    Every arm of the current set was quarantined (its reward code failed in training).
+
+Folders: round 0 is ``RUN_DIR/candidates/`` (unchanged layout), round r > 0 is
+``RUN_DIR/candidates/round<r>/`` with the same files (``<name>.py``, ``rejected/``,
+``validation.json`` with ``num_arms``, ``candidates.json`` manifest with each candidate's origin,
+params, ``role`` = scratch | around_best and ``parent``). Arm checkpoints of round r > 0 go to
+``RUN_DIR/arms/round<r>/``. The best-so-far's code and checkpoint are copied to ``RUN_DIR/best/``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from orso_warp.generate import Candidate, write_candidate_set
+from orso_warp.run_dir import RunDir, atomic_write_json
+
+# -- folders ------------------------------------------------------------------------------------------
+
+
+def candidates_dir(rd: RunDir, r: int) -> Path:
+    """Candidate folder of round ``r`` (round 0: ``RUN_DIR/candidates/`` itself)."""
+    return rd.candidates if r == 0 else rd.candidates / f"round{r}"
+
+
+def arm_checkpoint(rd: RunDir, arm: int, name: str, r: int) -> Path:
+    """rsl-rl checkpoint of arm ``arm`` in round ``r`` (round 0: ``RUN_DIR/arms/<k>_<name>.pt``)."""
+    return rd.arm_checkpoint(arm, name) if r == 0 else rd.arms / f"round{r}" / f"{arm}_{name}.pt"
+
+
+def best_dir(rd: RunDir) -> Path:
+    return rd.path / "best"
+
+
+def manifest_entry(folder: Path, name: str) -> dict | None:
+    """The ``candidates.json`` entry of ``name`` in a candidate folder (None if there is none)."""
+    path = folder / "candidates.json"
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text()).get(name)
+    except (ValueError, AttributeError):
+        return None
+
+
+# -- triggers -----------------------------------------------------------------------------------------
+
+
+def regret(curve: Sequence[float], best_curve: Sequence[float]) -> float:
+    """R = sum_t (b_min(t, L) - u_t) over the arm's steps (see the module docstring)."""
+    last = len(best_curve) - 1
+    return float(sum(best_curve[min(t, last)] - u for t, u in enumerate(curve)))
+
+
+def regret_trigger(curves: Sequence[Sequence[float]], best_curve: Sequence[float]) -> bool:
+    """The paper's test: every live arm's regret against ``best_curve`` exceeds |ms| sqrt(n_i) and
+    none beats ms = max(best_curve). ``curves``: the finite step utilities of every live arm."""
+    if not best_curve or not curves:
+        return False
+    ms = max(best_curve)
+    for u in curves:
+        if len(u) == 0 or max(u) > ms:
+            return False
+        if regret(u, best_curve) <= abs(ms) * math.sqrt(len(u)):
+            return False
+    return True
+
+
+def round_trigger(arms: Sequence, n_iters: int, best_utilities: Sequence[float] | None,
+                  every_arm: bool = False) -> str | None:
+    """Why the current candidate set is done ("n_iters", "regret", "all_quarantined"), or None.
+
+    ``arms``: the current set's ``ArmStats`` (``iterations``, ``quarantined``, ``utilities``);
+    ``best_utilities``: the step utilities of the best arm of the earlier rounds (None in round 0);
+    ``every_arm``: "n_iters" needs every live arm at n_iters, not just one (the naive selector).
+    """
+    live = [a for a in arms if not a.quarantined]
+    if not live:
+        return "all_quarantined"
+    if every_arm and all(a.iterations >= n_iters for a in live):
+        return "n_iters"
+    if not every_arm and any(a.iterations >= n_iters for a in arms):
+        return "n_iters"
+    if best_utilities and regret_trigger([a.utilities for a in live], best_utilities):
+        return "regret"
+    return None
+
+
+# -- feedback -----------------------------------------------------------------------------------------
+
+
+def component_stats(history: Sequence[dict], r: int, arm: int) -> tuple[dict[str, tuple[float, float, float]], list[float]]:
+    """(max, mean, min) of each reward component of arm ``arm`` in round ``r`` over the history rows'
+    ``components`` (per-step means), and the arm's mean episode lengths, in step order."""
+    values: dict[str, list[float]] = {}
+    lengths: list[float] = []
+    for row in history:
+        if row.get("round", 0) != r:
+            continue
+        comps = (row.get("components") or {}).get(str(arm))
+        if not comps:
+            continue
+        for name, v in comps.items():
+            if v is None or not math.isfinite(v):
+                continue
+            if name == "episode_length":
+                lengths.append(float(v))
+            else:
+                values.setdefault(name, []).append(float(v))
+    stats = {n: (max(v), sum(v) / len(v), min(v)) for n, v in values.items() if v}
+    return stats, lengths
+
+
+def feedback_for(best: dict, history: Sequence[dict]) -> str:
+    """Eureka-style feedback on the best-so-far: its task-metric curve, component stats, episode lengths."""
+    from orso_warp.generate.llm import feedback_text
+
+    stats, lengths = component_stats(history, best["round"], best["arm"])
+    curve = [v for v in best.get("curve") or [] if v is not None and math.isfinite(v)]
+    return feedback_text(curve, stats, lengths)
+
+
+# -- building a set -------------------------------------------------------------------------------------
+
+
+@dataclass
+class NewSet:
+    """A generated candidate set before it replaces the arms."""
+
+    candidates: list[Candidate]
+    """Valid candidates, scratch ones first (at most K)."""
+    roles: dict[str, str] = field(default_factory=dict)
+    """name -> "scratch" or "around_best"."""
+    rejected: dict[str, str] = field(default_factory=dict)
+    """name -> reason, for every sample that did not pass validation."""
+    codes: dict[str, str] = field(default_factory=dict)
+    """Code of every sample (valid or not)."""
+    validation: dict = field(default_factory=dict)
+    """name -> sandbox.ValidationResult."""
+    note: str | None = None
+
+
+def _split(k: int) -> tuple[int, int]:
+    """(from scratch, conditioned on the best): k // 2 and the rest."""
+    return k // 2, k - k // 2
+
+
+def build_parametric_set(
+    task, k: int, seed: int, best: Candidate | None, validate: Callable, name_offset: int = 0
+) -> NewSet:
+    """``sample(k // 2)`` + ``resample_around([best], k - k // 2)``; all k from scratch when the best
+    candidate is not parametric (its parameters are unknown)."""
+    from orso_warp.generate.parametric import ParametricGenerator
+
+    gen = ParametricGenerator(task, seed)
+    gen.count = name_offset
+    n_scratch, n_best = _split(k)
+    note = None
+    if best is None or best.origin != "parametric" or not best.params:
+        note = (f"best candidate {best.name if best else None!r} is not parametric: "
+                f"all {k} candidates sampled from scratch")
+        n_scratch, n_best = k, 0
+    scratch = gen.sample(n_scratch)
+    around = gen.resample_around([best], n_best) if n_best else []
+    cands = scratch + around
+    roles = {c.name: "scratch" for c in scratch} | {c.name: "around_best" for c in around}
+    codes = {c.name: c.code for c in cands}
+    results = validate(codes)
+    rejected = {n: r.reason for n, r in results.items() if not r.ok}
+    rejected |= {n: "validator returned no result" for n in codes if n not in results}
+    valid = [c for c in cands if c.name not in rejected]
+    return NewSet(valid, roles, rejected, codes, results, note)
+
+
+def build_llm_set(gen, k: int, best_code: str, feedback: str) -> NewSet:
+    """``generate(k // 2)`` + ``generate(k - k // 2, feedback, base_code)`` on an ``LLMGenerator``
+    (which validates through the injected validator). Raises ``LLMError`` when the endpoint fails."""
+    n_scratch, n_best = _split(k)
+    out = NewSet([])
+    for n, kwargs, role in ((n_scratch, {}, "scratch"),
+                            (n_best, {"feedback": feedback, "base_code": best_code}, "around_best")):
+        if n == 0:
+            continue
+        result = gen.generate(n, **kwargs)
+        out.candidates += result.candidates
+        out.roles |= {c.name: role for c in result.candidates}
+        out.validation |= result.validation
+        for rej in result.rejected:
+            out.rejected[rej.name] = rej.reason
+            if rej.code is not None:
+                out.codes[rej.name] = rej.code
+        out.codes |= {c.name: c.code for c in result.candidates}
+    return out
+
+
+def write_round(folder: Path, new: NewSet, num_arms: int, parent: dict | None) -> None:
+    """The round's candidate folder; ``validation.json`` (what ``--resume`` reads) is written last."""
+    if folder.exists():  # a set left half-written by a kill during the same round's generation
+        shutil.rmtree(folder)
+    write_candidate_set(new.candidates, folder, new.validation, overwrite=True)
+    manifest_path = folder / "candidates.json"
+    manifest = json.loads(manifest_path.read_text())
+    for name, entry in manifest.items():
+        entry["role"] = new.roles.get(name)
+        if entry["role"] == "around_best" and parent is not None:
+            entry["parent"] = {"name": parent["name"], "round": parent["round"]}
+    manifest_path.write_text(json.dumps(manifest, indent=2, default=str) + "\n")
+    if new.rejected:
+        (folder / "rejected").mkdir(exist_ok=True)
+        for name in new.rejected:
+            if name in new.codes:
+                (folder / "rejected" / f"{name}.py").write_text(new.codes[name])
+    atomic_write_json(folder / "validation.json", {
+        "valid": [c.name for c in new.candidates],
+        "rejected": new.rejected,
+        "num_arms": num_arms,
+        "note": new.note,
+    })
+
+
+__all__ = [
+    "NewSet", "arm_checkpoint", "best_dir", "build_llm_set", "build_parametric_set", "candidates_dir",
+    "component_stats", "feedback_for", "manifest_entry", "regret", "regret_trigger", "round_trigger",
+    "write_round",
+]
