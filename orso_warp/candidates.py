@@ -68,9 +68,10 @@ def metric_candidate_code(task: Task) -> str:
 
 # -- validation by rejection sampling ---------------------------------------------------------------
 def record_reward_states(
-    task: Task, num_envs: int = 16, steps: int = 50, seed: int = 0, device: str = "cpu"
+    task: Task, num_envs: int = 16, steps: int = 50, seed: int = 0, device: str | None = None
 ) -> list[dict[str, torch.Tensor]]:
-    """Reward states (CPU tensors) of a short uniform-random-action rollout on a small batch."""
+    """Reward states (CPU tensors, for the sandbox process) of a short uniform-random-action rollout on a
+    small batch. ``device``: the run's default (CUDA when present), so the run's compiled kernels serve."""
     from orso_warp.env import EnvConfig, OrsoEnv
 
     env = OrsoEnv(task, EnvConfig(num_envs=num_envs, device=device, seed=seed))

@@ -66,6 +66,9 @@ class OrsoEnv(VecEnv):
         self.max_episode_length = t.episode_length
         self.dt = self.sim.dt
         n, dev = self.num_envs, self.device
+        self.dt_tensor = torch.tensor(self.dt, device=dev)
+        """The control step as a 0-dim device tensor, for reward states (made once: torch.tensor(...) in
+        the step would be a blocking host-to-device copy, a host sync on every step)."""
         self.generator = torch.Generator(device=dev)
         self.generator.manual_seed(self.cfg.seed)
         scale = torch.as_tensor(t.action_scale, dtype=torch.float32, device=dev)

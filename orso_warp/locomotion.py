@@ -72,6 +72,20 @@ def make_locomotion_task(spec: LocomotionSpec) -> Task:
     lower = torch.tensor(mjm.jnt_range[1:, 0], dtype=torch.float32)
     upper = torch.tensor(mjm.jnt_range[1:, 1], dtype=torch.float32)
     init_qpos = torch.tensor(mjm.qpos0, dtype=torch.float32)
+    # Device copies of the constants, made once per device: a torch.tensor(...) or .to(cuda) inside
+    # the step would be a blocking host-to-device copy, i.e. a host sync on every env step.
+    device_consts: dict[torch.device, dict[str, torch.Tensor]] = {}
+
+    def const(env) -> dict[str, torch.Tensor]:
+        c = device_consts.get(env.device)
+        if c is None:
+            dev = env.device
+            c = device_consts[env.device] = {
+                "lower": lower.to(dev), "upper": upper.to(dev), "init_qpos": init_qpos.to(dev),
+                "ez": torch.tensor([0.0, 0.0, 1.0], device=dev), "ex": torch.tensor([1.0, 0.0, 0.0], device=dev),
+                "flat": torch.tensor([1.0, 1.0, 0.0], device=dev),
+            }  # fmt: skip
+        return c
 
     def setup(env) -> dict[str, torch.Tensor]:
         n, dev = env.num_envs, env.device
@@ -86,9 +100,9 @@ def make_locomotion_task(spec: LocomotionSpec) -> Task:
         return -torch.linalg.norm(to_target, dim=1) / env.dt
 
     def reset(env, mask: torch.Tensor) -> None:
-        n, dev = env.num_envs, env.device
+        n = env.num_envs
         noise = spec.reset_noise
-        qpos = init_qpos.to(dev).repeat(n, 1)
+        qpos = const(env)["init_qpos"].repeat(n, 1)
         qpos[:, 7:] += (env.rand(n, num_dofs) * 2 - 1) * noise
         qvel = (env.rand(n, mjm.nv) * 2 - 1) * noise
         env.sim.qpos.copy_(torch.where(mask[:, None], qpos, env.sim.qpos))
@@ -104,21 +118,17 @@ def make_locomotion_task(spec: LocomotionSpec) -> Task:
 
     def body_frame(env):
         q = env.sim.qpos[:, 3:7]
-        n = env.num_envs
-        ez = torch.tensor([0.0, 0.0, 1.0], device=env.device).expand(n, 3)
-        ex = torch.tensor([1.0, 0.0, 0.0], device=env.device).expand(n, 3)
-        up, heading = quat_rotate(q, ez), quat_rotate(q, ex)
-        to_target = env.buffers["target"] - env.sim.qpos[:, :3]
-        to_target[:, 2] = 0.0
+        n, c = env.num_envs, const(env)
+        up, heading = quat_rotate(q, c["ez"].expand(n, 3)), quat_rotate(q, c["ex"].expand(n, 3))
+        to_target = (env.buffers["target"] - env.sim.qpos[:, :3]) * c["flat"]  # horizontal direction
         to_target = to_target / torch.linalg.norm(to_target, dim=1, keepdim=True).clamp(min=1e-6)
-        heading_flat = heading.clone()
-        heading_flat[:, 2] = 0.0
+        heading_flat = heading * c["flat"]
         heading_flat = heading_flat / torch.linalg.norm(heading_flat, dim=1, keepdim=True).clamp(min=1e-6)
         heading_proj = (heading_flat * to_target).sum(dim=1)
         return q, up, heading, heading_proj, to_target
 
     def dof_pos_scaled(env) -> torch.Tensor:
-        lo, hi = lower.to(env.device), upper.to(env.device)
+        lo, hi = const(env)["lower"], const(env)["upper"]
         return 2.0 * (env.sim.qpos[:, 7:] - lo) / (hi - lo) - 1.0
 
     def observations(env) -> torch.Tensor:
@@ -167,15 +177,15 @@ def make_locomotion_task(spec: LocomotionSpec) -> Task:
             "dof_pos": env.sim.qpos[:, 7:],
             "dof_vel": qvel[:, 6:],
             "dof_pos_scaled": dof_pos_scaled(env),
-            "dof_limit_lower": lower.to(env.device),
-            "dof_limit_upper": upper.to(env.device),
+            "dof_limit_lower": const(env)["lower"],
+            "dof_limit_upper": const(env)["upper"],
             "potentials": b["potentials"],
             "prev_potentials": b["prev_potentials"],
             "progress": b["potentials"] - b["prev_potentials"],
             "target_position": b["target"],
             "actions": env.actions,
             "terminated": env.last_terminated,
-            "dt": torch.tensor(env.dt, device=env.device),
+            "dt": env.dt_tensor,
         }
 
     assert math.isfinite(spec.termination_height)

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import traceback
 
 import pytest
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
 
 import orso_warp  # noqa: F401  (quiet Warp logging, gymnasium ids)
 from orso_warp.env import OrsoEnv, RewardSlot, make_env
@@ -50,3 +52,25 @@ def env_factory():
 
 def zeros_action(env: OrsoEnv) -> torch.Tensor:
     return torch.zeros(env.num_envs, env.num_actions)
+
+
+class HostRoundTrips(TorchDispatchMode):
+    """Records the torch ops that, on a GPU, make the host wait for the device or copy data to it.
+
+    ``aten.lift_fresh`` is ``torch.tensor(python_data)`` (then copied to the device: a blocking
+    copy); ``_local_scalar_dense`` / ``is_nonzero`` / ``nonzero`` are ``.item()``, ``bool(t)``,
+    ``if t.any():`` and boolean-mask indexing. On the CPU backend these ops are recorded just the
+    same, so a CPU test catches a host sync that would stall the GPU's hot loop.
+    """
+
+    KINDS = ("aten.lift_fresh", "aten._local_scalar_dense", "aten.is_nonzero", "aten.nonzero")
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.seen: list[str] = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        if str(func).startswith(self.KINDS):
+            where = [f for f in traceback.extract_stack()[:-1] if "site-packages" not in f.filename]
+            self.seen.append(f"{func} at {where[-1].filename}:{where[-1].lineno}" if where else str(func))
+        return func(*args, **(kwargs or {}))

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from conftest import HostRoundTrips
 from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
@@ -304,3 +305,25 @@ def test_cuda_graphs_match_eager():
         for key in ("actor_state_dict", "critic_state_dict"):
             for name in sd_e[key]:
                 torch.testing.assert_close(sd_g[key][name], sd_e[key][name], rtol=1e-4, atol=1e-5)
+
+
+def test_rollout_and_update_have_no_host_round_trips():
+    """Inside an iteration (rollout steps, returns, the stacked PPO update) the bank never waits for
+    the device; only ``update()``'s final per-arm loss report reads values back, once."""
+    cfg = _cfg()
+    _, batched = _banks(3, cfg)
+    batched.set_allocation(_slices((0, 20), None, (20, 64)))
+    env = _Env(3)
+    obs = env.obs()
+    batched.act(obs)  # first call of each path outside the recorder
+    with HostRoundTrips() as rec:
+        with torch.inference_mode():
+            for _ in range(cfg.num_steps_per_env):
+                actions = batched.act(obs)
+                obs, rew, dones, extras = env.step(actions, obs)
+                batched.process_env_step(obs, rew, dones, extras)
+            batched.compute_returns(obs)
+    assert rec.seen == []
+    with HostRoundTrips() as rec:
+        batched._g_update()  # the stacked PPO update (epochs x minibatches, all arms), graph-captured on CUDA
+    assert rec.seen == []

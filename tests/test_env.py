@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import zeros_action
+from conftest import HostRoundTrips, zeros_action
 
 from orso_warp.env import RewardSlot
 
@@ -297,3 +297,16 @@ def test_nonfinite_actions_lenient_are_zeroed_and_counted(env_factory):
     assert (env.actions[2] == 0).all() and env.actions[3, 0] == 1.0
     assert torch.isfinite(env.sim.ctrl).all() and torch.isfinite(env.sim.qpos).all()
     assert torch.allclose(env.sim.ctrl, env.actions * env.action_scale)
+
+
+@pytest.mark.parametrize("task_name", ["cartpole", "ant", "humanoid"])
+def test_env_step_has_no_host_round_trips(env_factory, task_name):
+    """The hot loop stays on the device: a whole env step (physics, observations, task metric, human
+    reward, termination, masked auto-reset) makes no host sync and no host-to-device copy."""
+    env = env_factory(task_name, num_envs=4, reward="human")
+    actions = torch.rand(4, env.num_actions) * 2 - 1
+    env.step(actions)  # first step: lazily built constants may be made here
+    with HostRoundTrips() as rec:
+        for _ in range(3):
+            env.step(actions)
+    assert rec.seen == []

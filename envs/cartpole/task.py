@@ -59,7 +59,7 @@ def reward_state(env) -> dict[str, torch.Tensor]:
         "pole_angvel": v[:, 1],
         "actions": env.actions,
         "terminated": env.last_terminated,
-        "dt": torch.tensor(env.dt, device=env.device),
+        "dt": env.dt_tensor,
     }
 
 

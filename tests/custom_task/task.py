@@ -52,7 +52,7 @@ def reward_state(env) -> dict[str, torch.Tensor]:
         "upright_steps": env.buffers["upright_steps"],
         "actions": env.actions,
         "terminated": env.last_terminated,
-        "dt": torch.tensor(env.dt, device=env.device),
+        "dt": env.dt_tensor,
     }
 
 
