@@ -227,6 +227,14 @@ class BatchedArmBank(ArmBank):
         critic = MLPModel(self._obs_template, groups, "critic", 1, **kw)
         return actor.to(self.device), critic.to(self.device)
 
+    def _blank_models(self) -> tuple[MLPModel, MLPModel]:
+        """rsl-rl modules to copy weights into or out of, built without drawing from the global RNG:
+        saving or loading a checkpoint must not shift the training's random stream (``--resume``
+        replays it from the saved RNG state)."""
+        devices = [self.device] if torch.device(self.device).type == "cuda" else []
+        with torch.random.fork_rng(devices=devices):
+            return self._new_models()
+
     def _to_flat(self, name: str, t: torch.Tensor) -> torch.Tensor:
         """An rsl-rl parameter (or its Adam moment) as its flat segment."""
         return (t.t() if name.endswith("weight") and t.dim() == 2 else t).reshape(-1)
@@ -255,7 +263,7 @@ class BatchedArmBank(ArmBank):
     @torch.no_grad()
     def _export_models(self, k: int) -> tuple[MLPModel, MLPModel]:
         """rsl-rl actor and critic holding arm k's parameters and normaliser."""
-        actor, critic = self._new_models()
+        actor, critic = self._blank_models()
         models = {"actor": actor, "critic": critic}
         sds = {net: m.state_dict() for net, m in models.items()}
         for net, name, shape, off, size in self._layout:
@@ -293,7 +301,7 @@ class BatchedArmBank(ArmBank):
 
     @torch.no_grad()
     def load_arm_state_dict(self, arm: int, state: dict) -> None:
-        actor, critic = self._new_models()
+        actor, critic = self._blank_models()
         actor.load_state_dict(state["actor_state_dict"], strict=True)
         critic.load_state_dict(state["critic_state_dict"], strict=True)
         self._import_models(arm, actor, critic)

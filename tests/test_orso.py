@@ -68,10 +68,11 @@ def small_cfg(tmp_path: Path, name: str, **kw) -> OrsoConfig:
     return OrsoConfig(**(base | kw))
 
 
-@pytest.mark.parametrize("mode", ["single", "split"])
-def test_planted_cartpole_d3rb_finds_the_good_reward(tmp_path, planted, mode):
-    """One good reward among poor and adversarial ones: D3RB ends on it and spends most compute on it."""
-    cfg = small_cfg(tmp_path, mode, candidates=str(planted), mode=mode, num_blocks=4)
+@pytest.mark.parametrize("mode,bank", [("single", "stock"), ("split", "stock"), ("split", "batched")])
+def test_planted_cartpole_d3rb_finds_the_good_reward(tmp_path, planted, mode, bank):
+    """One good reward among poor and adversarial ones: D3RB ends on it and spends most compute on it
+    (the stacked bank too: the loop and the selector work unchanged on it)."""
+    cfg = small_cfg(tmp_path, mode, candidates=str(planted), mode=mode, num_blocks=4, bank=bank)
     summary = Orso(cfg).run()
     assert summary["best_candidate"] == "good"
     pulls = {a["name"]: a["pulls"] for a in summary["arms"]}
@@ -175,9 +176,10 @@ def _history(rd: Path) -> list[dict]:
     return [json.loads(line) for line in (rd / "history.jsonl").read_text().splitlines() if line.strip()]
 
 
-def test_resume_after_kill_equals_uninterrupted(tmp_path, planted):
+@pytest.mark.parametrize("bank", ["stock", "batched"])
+def test_resume_after_kill_equals_uninterrupted(tmp_path, planted, bank):
     """A run SIGKILLed mid-way and resumed has the same selection history as one never interrupted."""
-    common = ["--task", "cartpole", "--candidates", str(planted), "--num-envs", "32", "--n-iters", "10",
+    common = ["--bank", bank, "--task", "cartpole", "--candidates", str(planted), "--num-envs", "32", "--n-iters", "10",
               "--budget", "1", "--iters-per-step", "1", "--device", "cpu", "--no-progress", "--record-episodes",
               "0", "--validation-envs", "8", "--validation-steps", "20", "--ppo.num-steps-per-env", "8",
               "--preset", "gpu"]
@@ -220,8 +222,9 @@ def test_resume_refuses_missing_and_existing(tmp_path):
         Orso(cfg)
 
 
-def test_best_arm_recorded_to_mcap_and_record_command(tmp_path):
-    cfg = small_cfg(tmp_path, "rec", baseline="human", n_iters=2, record_episodes=2)
+@pytest.mark.parametrize("bank", ["stock", "batched"])
+def test_best_arm_recorded_to_mcap_and_record_command(tmp_path, bank):
+    cfg = small_cfg(tmp_path, "rec", baseline="human", n_iters=2, record_episodes=2, bank=bank)
     Orso(cfg).run()
     episodes = sorted((Path(cfg.run_dir) / "episodes").glob("*.mcap"))
     assert len(episodes) == 2
