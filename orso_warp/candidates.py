@@ -150,8 +150,16 @@ class GuardedReward:
         n = state["actions"].shape[0]
         if self.error is not None:
             return torch.zeros(n, device=self.device), {}
+        # Version counters of the state's persistent tensors (views of the simulator's arrays and task
+        # buffers): read on the host, no sync. Validation rejects in-place writes on recorded states;
+        # this catches one that only happens mid-training (inference-mode temporaries have no counter).
+        versions = [(k, v, v._version) for k, v in state.items() if isinstance(v, torch.Tensor) and not v.is_inference()]
         try:
             reward, comps = self.candidate.fn(state)
+            written = [k for k, v, ver in versions if v._version != ver]
+            if written:
+                raise ValueError(f"modified state['{written[0]}'] in place (reward code must not write to its "
+                                 "inputs; the worlds of this step may carry the write)")
             if self.calls == 0:  # full check (types, shapes, device, finiteness) once; it syncs
                 problem = sandbox.check_step_output(reward, comps, n, self.device)
                 if problem is not None:

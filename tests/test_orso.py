@@ -258,3 +258,18 @@ def test_guard_keeps_rewards_on_device_without_sync(tmp_path):
     assert g.failure() == "returned NaN or Inf"
     means = g.pop_component_means()
     assert set(means) == {"reward", "ratio"}
+
+
+def test_guard_quarantines_a_reward_that_writes_its_state_mid_training():
+    """A write into the state that validation could not see (it happens only later) is caught from the
+    tensors' version counters, without a sync, and the reward is switched off with the reason."""
+    from orso_warp.candidates import GuardedReward, candidate_from_code
+
+    code = ("import torch\n\ndef compute_reward(state):\n    q = state['qpos']\n"
+            "    if state['step'] > 2:\n        q.mul_(0.0)\n    return q.sum(dim=1), {}\n")
+    g = GuardedReward(candidate_from_code(code, "writer"), torch.device("cpu"))
+    qpos = torch.ones(4, 3)
+    for step in range(5):
+        g({"qpos": qpos[:, :3], "step": step, "actions": torch.zeros(4, 1)})
+    assert g.failure() is not None and "modified state['qpos'] in place" in g.failure()
+    assert g.calls == 3  # steps 0-2 ran; from step 3 on the arm's reward is zero
