@@ -630,9 +630,7 @@ class Orso:
         folder = rounds.best_dir(self.rd)
         folder.mkdir(exist_ok=True)
         tag = f"round{best['round']}_{best['arm']}_{best['name']}"
-        ck = self.bank.arm_state_dict(best["arm"]) | {"iter": self.arms[best["arm"]].iterations,
-                                                      "reward_name": best["name"]}
-        atomic_torch_save(folder / f"{tag}.pt", ck)
+        atomic_torch_save(folder / f"{tag}.pt", self._arm_checkpoint(best["arm"]))
         (folder / f"{tag}.py").write_text(best["code"])
         best["checkpoint"] = f"best/{tag}.pt"
         info = {k: v for k, v in best.items() if k not in ("utilities", "curve")}
@@ -680,11 +678,14 @@ class Orso:
         for k in range(self.K):
             if self.candidates[k].source == "no candidate":
                 continue
-            ck = self.bank.arm_state_dict(k) | {"iter": self.arms[k].iterations, "reward_name": self.arms[k].name,
-                                                "round": self.round}
             path = rounds.arm_checkpoint(self.rd, k, self.arms[k].name, self.round)
             path.parent.mkdir(parents=True, exist_ok=True)
-            atomic_torch_save(path, ck)
+            atomic_torch_save(path, self._arm_checkpoint(k))
+
+    def _arm_checkpoint(self, k: int) -> dict:
+        """Arm k's rsl-rl checkpoint (loadable by rsl-rl's own modules) plus where it stands in the run."""
+        return self.bank.arm_state_dict(k) | {"iter": self.arms[k].iterations, "reward_name": self.arms[k].name,
+                                              "round": self.round}
 
     def _restore(self, state: dict) -> None:
         dev = self.device

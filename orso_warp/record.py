@@ -113,11 +113,16 @@ def record_arm(run, arm: int, episodes: int) -> list[Path]:
     bank = run.bank
     cand = run.candidates[arm]
     r = getattr(run, "round", 0)
-    meta = {"task": run.task.name, "arm": str(arm), "round": str(r), "candidate": cand.name, "reward_code": cand.code,
-            "config": json.dumps(run.cfg.to_dict(), default=str)}
+    meta = _episode_meta(run.task.name, arm, r, cand, json.dumps(run.cfg.to_dict(), default=str))
     return rollout_and_write(run.task, lambda obs: bank.act_inference(obs, arm), cand, episodes,
                              run.rd.episodes, _prefix(arm, cand.name, r), meta, device=run.cfg.device,
                              seed=run.cfg.seed + 1)
+
+
+def _episode_meta(task_name: str, arm: int, round_index: int, cand, config_json: str) -> dict[str, str]:
+    """MCAP file metadata of a recorded episode."""
+    return {"task": task_name, "arm": str(arm), "round": str(round_index), "candidate": cand.name,
+            "reward_code": cand.code, "config": config_json}
 
 
 def _policy_from_checkpoint(task: Task, cfg: dict, ckpt_path: Path, device: str | None):
@@ -136,14 +141,20 @@ def _prefix(arm: int, name: str, round_index: int) -> str:
 
 def record_checkpoint(rd: RunDir, best: dict, episodes: int, device: str | None = None, seed: int = 0) -> list[Path]:
     """Record the best-so-far of an earlier round from its copy under RUN_DIR/best/ (end of ``train``)."""
+    cand = candidate_from_code(best["code"], best["name"])
+    return _record_from_checkpoint(rd, best["arm"], best["round"], cand, rd.path / best["checkpoint"], episodes,
+                                   device, seed)
+
+
+def _record_from_checkpoint(rd: RunDir, arm: int, round_index: int, cand, ckpt_path: Path, episodes: int,
+                            device: str | None, seed: int) -> list[Path]:
+    """Rebuild an arm's policy from its checkpoint and write its episodes (the run's config gives task and PPO)."""
     cfg = json.loads(rd.config.read_text())
     task = get_task(cfg["task"])
-    cand = candidate_from_code(best["code"], best["name"])
-    policy = _policy_from_checkpoint(task, cfg, rd.path / best["checkpoint"], device)
-    meta = {"task": task.name, "arm": str(best["arm"]), "round": str(best["round"]), "candidate": cand.name,
-            "reward_code": cand.code, "config": json.dumps(cfg)}
-    return rollout_and_write(task, policy, cand, episodes, rd.episodes, _prefix(best["arm"], cand.name, best["round"]),
-                             meta, device=device, seed=seed)
+    policy = _policy_from_checkpoint(task, cfg, ckpt_path, device)
+    meta = _episode_meta(task.name, arm, round_index, cand, json.dumps(cfg))
+    return rollout_and_write(task, policy, cand, episodes, rd.episodes, _prefix(arm, cand.name, round_index), meta,
+                             device=device, seed=seed)
 
 
 def record_run_dir(run_dir: str | Path, arm: str | int = "best", episodes: int = 1,
@@ -158,7 +169,6 @@ def record_run_dir(run_dir: str | Path, arm: str | int = "best", episodes: int =
     rd = RunDir(run_dir)
     if not rd.exists():
         raise FileNotFoundError(f"{run_dir} is not a run folder (config.json missing)")
-    cfg = json.loads(rd.config.read_text())
     summary = json.loads(rd.summary.read_text()) if rd.summary.is_file() else None
     if arm == "best":
         if summary is None:
@@ -188,10 +198,5 @@ def record_run_dir(run_dir: str | Path, arm: str | int = "best", episodes: int =
         rounds.arm_checkpoint(rd, arm_id, name, round_index)
     if not ckpt_path.is_file():
         raise FileNotFoundError(f"no checkpoint for arm {arm_id} ({name}): {ckpt_path}")
-    task = get_task(cfg["task"])
     cand = candidate_from_code((folder / f"{name}.py").read_text(), name)
-    policy = _policy_from_checkpoint(task, cfg, ckpt_path, device)
-    meta = {"task": task.name, "arm": str(arm_id), "round": str(round_index), "candidate": name,
-            "reward_code": cand.code, "config": json.dumps(cfg)}
-    return rollout_and_write(task, policy, cand, episodes, rd.episodes, _prefix(arm_id, name, round_index), meta,
-                             device=device)
+    return _record_from_checkpoint(rd, arm_id, round_index, cand, ckpt_path, episodes, device, seed=0)
