@@ -2,8 +2,10 @@
 
 physics-only: frame_skip x mjw.step captured in one CUDA graph and replayed (as mujoco_warp's
 testspeed does), random fixed controls. env loop: OrsoEnv.step with uniform random actions, i.e.
-physics + observations + task metric + human reward + termination + masked auto-reset.
-Both are reported in world-steps/s (env-steps/s x frame_skip) and as a ratio.
+physics + observations + task metric + human reward + termination + masked auto-reset, as the env
+runs by default (on CUDA its torch work captured as CUDA graphs around the physics graph).
+"eager torch" is the same loop with ``capture_env_step=False`` (physics graph only), for comparison.
+All are reported in world-steps/s (env-steps/s x frame_skip); the ratio is env loop / physics only.
 
     python experiments/bench_sim.py                     # cartpole, ant, humanoid at 1024/4096/8192
     python experiments/bench_sim.py --tasks humanoid --worlds 4096 --steps 200
@@ -42,8 +44,8 @@ def physics_only(task, n: int, steps: int, warmup: int, device: str | None) -> f
     return n * steps * task.frame_skip / (time.perf_counter() - t0)
 
 
-def env_loop(task, n: int, steps: int, warmup: int, device: str | None) -> tuple[float, int]:
-    env = OrsoEnv(task, EnvConfig(num_envs=n, device=device))
+def env_loop(task, n: int, steps: int, warmup: int, device: str | None, capture: bool = True) -> tuple[float, int]:
+    env = OrsoEnv(task, EnvConfig(num_envs=n, device=device, capture_env_step=capture))
     human = load_candidate_file(task.human_reward)
     env.set_reward_slots([RewardSlot(slice(0, n), human.fn, "human")])
     actions = torch.empty(n, env.num_actions, device=env.device)
@@ -70,15 +72,16 @@ def main() -> None:
     dev = "cuda" if args.device is None and wp.get_cuda_device_count() > 0 else (args.device or "cpu")
     name = torch.cuda.get_device_name() if dev.startswith("cuda") else "CPU"
     print(f"device: {name}  date: {time.strftime('%Y-%m-%d')}  steps: {args.steps}")
-    print("| task | worlds | frame_skip | physics-only world-steps/s | env loop world-steps/s | ratio | unstable |")
-    print("|---|---|---|---|---|---|---|")
+    print("| task | worlds | frame_skip | physics only | env loop | ratio | env loop, eager torch | ratio | unstable |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for tname in args.tasks:
         task = get_task(tname)
         for n in args.worlds:
             phys = physics_only(task, n, args.steps, args.warmup, dev)
             envr, unstable = env_loop(task, n, args.steps, args.warmup, dev)
+            eager, _ = env_loop(task, n, args.steps, args.warmup, dev, capture=False)
             print(f"| {tname} | {n} | {task.frame_skip} | {phys / 1e6:.3f} M | {envr / 1e6:.3f} M | "
-                  f"{envr / phys:.2f} | {unstable} |", flush=True)
+                  f"**{envr / phys:.2f}** | {eager / 1e6:.3f} M | {eager / phys:.2f} | {unstable} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ from rsl_rl.utils import resolve_nn_activation
 from tensordict import TensorDict
 
 from orso_warp.arms import ArmBank, PPOConfig
+from orso_warp.cuda_graphs import GraphedCall
 
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 _ENTROPY_CONST = 0.5 + 0.5 * math.log(2 * math.pi)
@@ -35,42 +36,6 @@ _NORM_EPS = 1e-2  # EmpiricalNormalization's default, as MLPModel builds it
 _STD_RANGE = (1e-6, 1e6)  # GaussianDistribution's default clamp
 _ADAM_BETAS = (0.9, 0.999)
 _ADAM_EPS = 1e-8
-
-
-class _Graphed:
-    """Runs ``fn`` eagerly once (warm-up, on a side stream), then captures it and replays the graph."""
-
-    def __init__(self, fn: Callable[[], None], name: str, enabled: bool, stream: torch.cuda.Stream | None):
-        self.fn, self.name, self.enabled, self.stream = fn, name, enabled, stream
-        self.graph: torch.cuda.CUDAGraph | None = None
-        self.warm = False
-
-    def __call__(self) -> None:
-        if not self.enabled:
-            self.fn()
-            return
-        if self.graph is not None:
-            self.graph.replay()
-            return
-        assert self.stream is not None
-        self.stream.wait_stream(torch.cuda.current_stream())
-        if not self.warm:  # the first call does the real work eagerly and initialises lazy CUDA state
-            with torch.cuda.stream(self.stream):
-                self.fn()
-            torch.cuda.current_stream().wait_stream(self.stream)
-            self.warm = True
-            return
-        graph = torch.cuda.CUDAGraph()
-        try:
-            with torch.cuda.graph(graph, stream=self.stream):
-                self.fn()
-        except Exception as e:
-            raise RuntimeError(
-                f"BatchedArmBank: CUDA graph capture of '{self.name}' failed ({type(e).__name__}: {e}). "
-                "Construct the bank with use_cuda_graphs=False to run the eager path."
-            ) from e
-        self.graph = graph
-        graph.replay()  # capture records without executing
 
 
 class BatchedArmBank(ArmBank):
@@ -208,11 +173,15 @@ class BatchedArmBank(ArmBank):
         self.slices: list[slice | None] = [None] * K
 
         stream = torch.cuda.Stream(device=dev) if self.use_cuda_graphs else None
-        g = self.use_cuda_graphs
-        self._g_act = _Graphed(self._act_impl, "act", g, stream)
-        self._g_step = _Graphed(self._process_impl, "process_env_step", g, stream)
-        self._g_returns = _Graphed(self._returns_impl, "compute_returns", g, stream)
-        self._g_update = _Graphed(self._update_impl, "update", g, stream)
+        hint = "Construct the bank with use_cuda_graphs=False to run the eager path."
+
+        def graphed(fn: Callable[[], None], name: str) -> GraphedCall[None]:
+            return GraphedCall(fn, f"BatchedArmBank.{name}", stream, enabled=self.use_cuda_graphs, hint=hint)
+
+        self._g_act = graphed(self._act_impl, "act")
+        self._g_step = graphed(self._process_impl, "process_env_step")
+        self._g_returns = graphed(self._returns_impl, "compute_returns")
+        self._g_update = graphed(self._update_impl, "update")
 
     # ----------------------------------------------------------------------------------------------
     # Models and checkpoints (rsl-rl format)

@@ -17,6 +17,7 @@ from pathlib import Path
 import torch
 
 from orso_warp import sandbox
+from orso_warp.cuda_graphs import capture_in_progress
 from orso_warp.task import RewardFn, Task
 
 
@@ -133,7 +134,8 @@ class GuardedReward:
     An exception is caught (reward 0 for that call) and remembered; non-finite values are zeroed
     so PPO is not poisoned, and flagged on the device. ``failure()`` (one host sync, called once
     per PPO iteration) tells whether the arm must be quarantined. Component means are accumulated
-    on the device for logging.
+    on the device for logging. Every per-call update is an in-place device op, so a call can be
+    captured in the env's CUDA graph and replayed.
     """
 
     def __init__(self, candidate: RewardCandidate, device: torch.device):
@@ -141,10 +143,13 @@ class GuardedReward:
         self.name = candidate.name
         self.device = device
         self.error: str | None = None
+        self.checked = False
+        """The first call's full output check (it syncs) has passed."""
         self.nonfinite = torch.zeros((), dtype=torch.bool, device=device)
         self.component_sums: dict[str, torch.Tensor] = {}
         self.reward_sum = torch.zeros((), device=device)
-        self.calls = 0
+        self.call_count = torch.zeros((), device=device)
+        """Calls since the last ``pop_component_means`` (on the device: replays count too)."""
 
     def __call__(self, state: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         n = state["actions"].shape[0]
@@ -160,13 +165,16 @@ class GuardedReward:
             if written:
                 raise ValueError(f"modified state['{written[0]}'] in place (reward code must not write to its "
                                  "inputs; the worlds of this step may carry the write)")
-            if self.calls == 0:  # full check (types, shapes, device, finiteness) once; it syncs
+            if not self.checked:  # full check (types, shapes, device, finiteness) once; it syncs
                 problem = sandbox.check_step_output(reward, comps, n, self.device)
                 if problem is not None:
                     raise ValueError(problem)
+                self.checked = True
             elif reward.shape != (n,):  # later calls: the cheap host-side part only
                 raise ValueError(f"reward has shape {tuple(reward.shape)}, expected ({n},)")
         except Exception as e:  # an untrusted reward may raise anything: isolate it, report it
+            if capture_in_progress():  # e.g. a host sync, which a CUDA graph cannot hold: the env runs eagerly
+                raise
             self.error = f"{type(e).__name__}: {e}"
             return torch.zeros(n, device=self.device), {}
         self.nonfinite |= ~torch.isfinite(reward).all()
@@ -174,10 +182,12 @@ class GuardedReward:
         self.reward_sum += reward.mean()
         for k, v in comps.items():
             self.nonfinite |= ~torch.isfinite(v).all()
-            acc = self.component_sums.get(k)
             mean = torch.nan_to_num(v.float().mean(), nan=0.0)
-            self.component_sums[k] = mean if acc is None else acc + mean
-        self.calls += 1
+            if k not in self.component_sums:  # first seen: an eager call (each layout runs eagerly before capture)
+                with torch.inference_mode(False):  # a normal tensor: updated in place in and out of inference mode
+                    self.component_sums[k] = torch.zeros((), device=self.device)
+            self.component_sums[k] += mean
+        self.call_count += 1
         return reward, comps
 
     def failure(self) -> str | None:
@@ -189,13 +199,10 @@ class GuardedReward:
         return None
 
     def pop_component_means(self) -> dict[str, float]:
-        """Mean of each component (and the total) since the last call; one transfer."""
-        if self.calls == 0:
-            return {}
+        """Mean of each component (and the total) since the last call; one transfer. Zeroes the sums in place."""
         names = ["reward", *self.component_sums]
-        vals = torch.stack([self.reward_sum, *self.component_sums.values()]) / self.calls
-        out = dict(zip(names, vals.tolist()))
-        self.reward_sum.zero_()
-        self.component_sums = {}
-        self.calls = 0
-        return out
+        sums = [self.reward_sum, *self.component_sums.values()]
+        count, *vals = torch.stack([self.call_count, *sums]).tolist()
+        for t in (self.call_count, *sums):
+            t.zero_()
+        return {} if count == 0 else {k: v / count for k, v in zip(names, vals)}

@@ -5,18 +5,26 @@ per block of env slots: ORSO trains K policies on K blocks of one batch), the ta
 auto-resets finished worlds inside the step, as rsl-rl expects. Everything stays on the device: no
 per-step host sync. Episode task metrics of finished worlds are reported in
 ``extras["episode_metric"]`` (NaN where no episode ended) for the caller to aggregate.
+
+On CUDA one step is three graph launches: the actions part, the physics graph (``BatchedSim``) and
+the after-physics part (captured once per reward-slot layout), instead of ~300 launches from Python.
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
+from orso_warp.cuda_graphs import GraphedCall
 from orso_warp.sim import BatchedSim, load_mjcf
 from orso_warp.task import RewardFn, Task, get_task
+
+MAX_STEP_GRAPHS = 16
+"""Step graphs kept per env (one per reward-slot layout; ORSO's layouts change between selection steps)."""
 
 
 @dataclass
@@ -28,6 +36,11 @@ class EnvConfig:
     """"cpu", "cuda", "cuda:N" or None (CUDA when present, else CPU)."""
     seed: int = 0
     use_cuda_graph: bool = True
+    """Replay the physics steps from a CUDA graph (Warp's CPU graphs on the CPU)."""
+    capture_env_step: bool = True
+    """On CUDA, also capture the step's torch work (actions, observations, rewards, termination, resets)
+    as CUDA graphs, one per reward-slot layout. Reward code then runs from the graph: Python inside it
+    runs once, at capture (see orso_warp/cuda_graphs.py). A step that cannot be captured runs eagerly."""
     strict_actions: bool = False
     """Raise on non-finite actions (one host sync per step). Off in training: NaNs are zeroed and counted."""
     return_final_obs: bool = False
@@ -86,6 +99,16 @@ class OrsoEnv(VecEnv):
         self.reward_slots: list[RewardSlot] = []
         self.reward_state: dict[str, torch.Tensor] = {}
         self.last_terminated = torch.zeros(n, dtype=torch.bool, device=dev)
+        self._actions_in = torch.zeros(n, self.num_actions, device=dev)
+        """The step's actions, copied in: the address the captured graph reads."""
+        # On CUDA the torch work before and after the physics graph is captured too (CUDA graphs);
+        # that turns ~300 kernel launches from Python per step into two graph launches.
+        self._capture_step = self.device.type == "cuda" and self.cfg.use_cuda_graph and self.cfg.capture_env_step
+        self._apply_actions_graphed = GraphedCall(
+            self._apply_actions, f"{t.name} actions", self.sim.torch_stream, enabled=self._capture_step,
+            fallback_to_eager=True,
+        )  # fmt: skip
+        self._after_physics_graphs: OrderedDict[tuple, tuple[GraphedCall, list[RewardFn]]] = OrderedDict()
         self.reset_all()
 
     # -- reward plumbing --------------------------------------------------------------------------
@@ -115,14 +138,30 @@ class OrsoEnv(VecEnv):
                 f"{self.task.name}: actions must have shape ({self.num_envs}, {self.num_actions}), "
                 f"got {tuple(actions.shape)}"
             )
-        finite = torch.isfinite(actions)
-        if self.cfg.strict_actions and not bool(finite.all()):
-            rows = (~finite.all(dim=1)).nonzero().flatten().tolist()[:8]
+        if self.cfg.strict_actions and not bool(torch.isfinite(actions).all()):
+            rows = (~torch.isfinite(actions).all(dim=1)).nonzero().flatten().tolist()[:8]
             raise ValueError(f"{self.task.name}: non-finite actions in env slots {rows}")
+        self._actions_in.copy_(actions)
+        self._apply_actions_graphed()
+        self.sim.step()
+        after_physics = self._after_physics_call()
+        obs, dones, extras, self.reward_state = after_physics()
+        if after_physics.captured:  # the next replay overwrites these: hand out copies, as the eager path does
+            obs, dones = obs.clone(), dones.clone()
+            extras = {k: (v if v is self.episode_metric else v.clone()) for k, v in extras.items()}
+        return TensorDict({"policy": obs}, batch_size=[self.num_envs]), self.rew_buf, dones, extras
+
+    # -- the step, in two graphed parts around the physics graph --------------------------------
+    def _apply_actions(self) -> None:
+        """Clamp the policy's actions (non-finite ones zeroed and counted) and write them into ctrl."""
+        actions = self._actions_in
+        finite = torch.isfinite(actions)
         self.nonfinite_action_count += (~finite.all(dim=1)).sum()
         self.actions.copy_(torch.where(finite, actions, 0.0).clamp(-1.0, 1.0))
         self.sim.ctrl.copy_(self.actions * self.action_scale)
-        self.sim.step()
+
+    def _after_physics(self) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """Termination, rewards, task metric and auto-reset of the new physics state; the next observations."""
         if self.task.needs_kinematics:
             self.sim.forward_kinematics()
         self.task.post_physics(self)
@@ -136,7 +175,7 @@ class OrsoEnv(VecEnv):
         dones = terminated | time_outs | unstable
 
         metric_step = torch.nan_to_num(self.task.task_metric(self), nan=0.0)
-        self._compute_rewards(metric_step)
+        reward_state = self._compute_rewards(metric_step)
         self.rew_buf.masked_fill_(unstable, 0.0)  # a diverged world's reward is meaningless
 
         self.metric_sum += metric_step
@@ -159,16 +198,35 @@ class OrsoEnv(VecEnv):
         }
         if final_obs is not None:
             extras["final_obs"] = final_obs
-        return self.get_observations(), self.rew_buf, dones, extras
+        return self.task.observations(self), dones, extras, reward_state
+
+    def _after_physics_call(self) -> GraphedCall:
+        """The after-physics part for the current reward slots (one graph per slot layout, LRU-cached)."""
+        key = tuple((s.block.start, s.block.stop, id(s.fn)) for s in self.reward_slots)
+        entry = self._after_physics_graphs.pop(key, None)
+        if entry is None:
+            names = ", ".join(s.name for s in self.reward_slots) or "no reward"
+            call = GraphedCall(
+                self._after_physics, f"{self.task.name} env step ({names})", self.sim.torch_stream,
+                enabled=self._capture_step, generators=(self.generator,), fallback_to_eager=True,
+            )  # fmt: skip
+            # The entry holds the reward functions, so their ids in the key cannot be reused by others.
+            entry = (call, [s.fn for s in self.reward_slots])
+            if len(self._after_physics_graphs) >= MAX_STEP_GRAPHS:
+                self._after_physics_graphs.pop(next(iter(self._after_physics_graphs)))
+        self._after_physics_graphs[key] = entry  # (re)inserted last: most recently used
+        return entry[0]
 
     # -- internals --------------------------------------------------------------------------------
-    def _compute_rewards(self, metric_step: torch.Tensor) -> None:
+    def _compute_rewards(self, metric_step: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Each slot's reward into ``rew_buf``; returns the reward state they read."""
         self.reward_state = self.task.reward_state(self)
         self.reward_state["task_metric"] = metric_step
         self.rew_buf.zero_()
         for s in self.reward_slots:
             r, _ = s.fn(self.sliced_reward_state(s.block))
             self.rew_buf[s.block] = r
+        return self.reward_state
 
     def _reset(self, mask: torch.Tensor) -> None:
         """Reset the worlds in ``mask`` (N,) bool to the task's initial-state distribution."""

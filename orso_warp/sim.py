@@ -146,9 +146,12 @@ class BatchedSim:
             self.m.opt.warn_overflow = int(mjw.OverflowType.ALL & ~iters)
             self._capacity_bits = int(mjw.OverflowType.ALL & ~iters)
             self._reset_mask_wp = wp.zeros(num_envs, dtype=bool)
+        self.torch_stream: torch.cuda.Stream | None = None
+        """Warp's stream on this device as a torch stream (None on the CPU)."""
         if self.device.type == "cuda":
             # Torch and Warp must share one stream, or torch reads race the graph's writes.
-            torch.cuda.set_stream(wp.stream_to_torch(wp.get_device(self.wp_device).stream))
+            self.torch_stream = wp.stream_to_torch(wp.get_device(self.wp_device).stream)
+            torch.cuda.set_stream(self.torch_stream)
         t = wp.to_torch
         d = self.d
         self.qpos, self.qvel, self.ctrl, self.act = t(d.qpos), t(d.qvel), t(d.ctrl), t(d.act)
@@ -183,7 +186,10 @@ class BatchedSim:
         first call still advances the worlds exactly once.
         """
         with wp.ScopedDevice(self.wp_device):
-            if not self.use_cuda_graph:
+            # Inside a torch CUDA graph capture (the env captures its whole step) the kernels join that
+            # graph; a Warp graph cannot be launched into a capturing stream.
+            capturing = self.device.type == "cuda" and torch.cuda.is_current_stream_capturing()
+            if not self.use_cuda_graph or capturing:
                 fn()
                 return
             graph = self._graphs.get(name)

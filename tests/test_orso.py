@@ -272,4 +272,4 @@ def test_guard_quarantines_a_reward_that_writes_its_state_mid_training():
     for step in range(5):
         g({"qpos": qpos[:, :3], "step": step, "actions": torch.zeros(4, 1)})
     assert g.failure() is not None and "modified state['qpos'] in place" in g.failure()
-    assert g.calls == 3  # steps 0-2 ran; from step 3 on the arm's reward is zero
+    assert int(g.call_count) == 3  # steps 0-2 ran; from step 3 on the arm's reward is zero
