@@ -16,6 +16,7 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 import torch
+import warp as wp
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
@@ -25,6 +26,87 @@ from orso_warp.task import RewardFn, Task, get_task
 
 MAX_STEP_GRAPHS = 16
 """Step graphs kept per env (one per reward-slot layout; ORSO's layouts change between selection steps)."""
+
+
+# The env's per-world bookkeeping as Warp kernels: one launch each instead of ~10 torch ops each
+# (every launch is a node of the step's CUDA graph). Counters: index into OrsoEnv._counts.
+UNSTABLE, NONFINITE_ACTIONS = 0, 1
+
+
+@wp.kernel
+def _apply_actions_kernel(
+    actions_in: wp.array2d(dtype=float),
+    action_scale: wp.array(dtype=float),
+    actions: wp.array2d(dtype=float),
+    ctrl: wp.array2d(dtype=float),
+    counts: wp.array(dtype=wp.int64),
+):
+    """Non-finite actions zeroed (the world counted once), clamped to [-1, 1], scaled into ctrl."""
+    i = wp.tid()
+    bad = bool(False)  # noqa: UP018  (Warp: a dynamic variable, as it is set inside the loop)
+    for j in range(actions.shape[1]):
+        a = actions_in[i, j]
+        if not wp.isfinite(a):
+            a = 0.0
+            bad = True
+        a = wp.clamp(a, -1.0, 1.0)
+        actions[i, j] = a
+        ctrl[i, j] = a * action_scale[j]
+    if bad:
+        wp.atomic_add(counts, NONFINITE_ACTIONS, wp.int64(1))
+
+
+@wp.kernel
+def _episode_ends_kernel(
+    task_terminated: wp.array(dtype=bool),
+    unstable: wp.array(dtype=bool),
+    max_length: wp.int64,
+    episode_length: wp.array(dtype=wp.int64),
+    counts: wp.array(dtype=wp.int64),
+    terminated: wp.array(dtype=bool),
+    time_outs: wp.array(dtype=bool),
+    dones: wp.array(dtype=bool),
+    last_terminated: wp.array(dtype=bool),
+):
+    """Termination vs time-out of this step; a diverged world does neither (it is reset and counted)."""
+    i = wp.tid()
+    u = unstable[i]
+    term = task_terminated[i] and not u
+    length = episode_length[i] + wp.int64(1)
+    episode_length[i] = length
+    out = length >= max_length and not term and not u
+    terminated[i] = term
+    last_terminated[i] = term
+    time_outs[i] = out
+    dones[i] = term or out or u
+    if u:
+        wp.atomic_add(counts, UNSTABLE, wp.int64(1))
+
+
+@wp.kernel
+def _episode_metrics_kernel(
+    metric_step: wp.array(dtype=float),
+    unstable: wp.array(dtype=bool),
+    dones: wp.array(dtype=bool),
+    episode_length: wp.array(dtype=wp.int64),
+    reduce_mean: bool,
+    reward: wp.array(dtype=float),
+    metric_sum: wp.array(dtype=float),
+    episode_metric: wp.array(dtype=float),
+    ended_length: wp.array(dtype=wp.int64),
+):
+    """Accumulate the task metric; report the episode metric and length of worlds that finished."""
+    i = wp.tid()
+    if unstable[i]:
+        reward[i] = 0.0  # a diverged world's reward is meaningless
+    total = metric_sum[i] + metric_step[i]
+    metric_sum[i] = total
+    metric = total
+    if reduce_mean:
+        metric = total / float(wp.max(episode_length[i], wp.int64(1)))
+    ended = dones[i] and not unstable[i]  # a diverged world did not finish an episode: not reported
+    episode_metric[i] = wp.where(ended, metric, wp.nan)
+    ended_length[i] = wp.where(dones[i], episode_length[i], wp.int64(0))
 
 
 @dataclass
@@ -94,8 +176,11 @@ class OrsoEnv(VecEnv):
         # Per-step outputs, preallocated and overwritten in place.
         self.rew_buf = torch.zeros(n, device=dev)
         self.episode_metric = torch.full((n,), float("nan"), device=dev)
-        self.unstable_count = torch.zeros((), dtype=torch.long, device=dev)
-        self.nonfinite_action_count = torch.zeros((), dtype=torch.long, device=dev)
+        self._counts = torch.zeros(2, dtype=torch.long, device=dev)
+        self.unstable_count = self._counts[UNSTABLE]
+        """Worlds reset because their simulation diverged or overflowed (0-dim, on the device)."""
+        self.nonfinite_action_count = self._counts[NONFINITE_ACTIONS]
+        """World-steps whose actions held NaN/Inf (zeroed before use)."""
         self.reward_slots: list[RewardSlot] = []
         self.reward_state: dict[str, torch.Tensor] = {}
         self.last_terminated = torch.zeros(n, dtype=torch.bool, device=dev)
@@ -154,11 +239,7 @@ class OrsoEnv(VecEnv):
     # -- the step, in two graphed parts around the physics graph --------------------------------
     def _apply_actions(self) -> None:
         """Clamp the policy's actions (non-finite ones zeroed and counted) and write them into ctrl."""
-        actions = self._actions_in
-        finite = torch.isfinite(actions)
-        self.nonfinite_action_count += (~finite.all(dim=1)).sum()
-        self.actions.copy_(torch.where(finite, actions, 0.0).clamp(-1.0, 1.0))
-        self.sim.ctrl.copy_(self.actions * self.action_scale)
+        self._launch(_apply_actions_kernel, self._actions_in, self.action_scale, self.actions, self.sim.ctrl, self._counts)
 
     def _after_physics(self) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor], dict[str, torch.Tensor]]:
         """Termination, rewards, task metric and auto-reset of the new physics state; the next observations."""
@@ -166,26 +247,19 @@ class OrsoEnv(VecEnv):
             self.sim.forward_kinematics()
         self.task.post_physics(self)
 
+        n, dev = self.num_envs, self.device
         unstable = self.sim.unstable_worlds()
-        self.unstable_count += unstable.sum()
-        terminated = self.task.terminated(self) & ~unstable
-        self.last_terminated.copy_(terminated)
-        self.episode_length_buf += 1
-        time_outs = (self.episode_length_buf >= self.max_episode_length) & ~terminated & ~unstable
-        dones = terminated | time_outs | unstable
+        task_terminated = self._world_vector(self.task.terminated(self), torch.bool, "terminated")
+        terminated, time_outs, dones = (torch.empty(n, dtype=torch.bool, device=dev) for _ in range(3))
+        self._launch(_episode_ends_kernel, task_terminated, unstable, self.max_episode_length,
+                     self.episode_length_buf, self._counts, terminated, time_outs, dones, self.last_terminated)  # fmt: skip
 
-        metric_step = torch.nan_to_num(self.task.task_metric(self), nan=0.0)
+        metric_step = torch.nan_to_num(self._world_vector(self.task.task_metric(self), torch.float32, "task_metric"), nan=0.0)
         reward_state = self._compute_rewards(metric_step)
-        self.rew_buf.masked_fill_(unstable, 0.0)  # a diverged world's reward is meaningless
-
-        self.metric_sum += metric_step
-        if self.task.metric_reduction == "mean":
-            metric = self.metric_sum / self.episode_length_buf.clamp(min=1)
-        else:
-            metric = self.metric_sum.clone()
-        # Diverged worlds did not finish an episode: their metric is not reported.
-        self.episode_metric.copy_(torch.where(dones & ~unstable, metric, float("nan")))
-        episode_length = self.episode_length_buf.clone()
+        episode_length = torch.empty(n, dtype=torch.long, device=dev)
+        self._launch(_episode_metrics_kernel, metric_step, unstable, dones, self.episode_length_buf,
+                     self.task.metric_reduction == "mean", self.rew_buf, self.metric_sum, self.episode_metric,
+                     episode_length)  # fmt: skip
         final_obs = self.task.observations(self) if self.cfg.return_final_obs else None
 
         self._reset(dones)
@@ -194,11 +268,23 @@ class OrsoEnv(VecEnv):
             "terminated": terminated,
             "unstable": unstable,
             "episode_metric": self.episode_metric,
-            "episode_length": torch.where(dones, episode_length, 0),
+            "episode_length": episode_length,
         }
         if final_obs is not None:
             extras["final_obs"] = final_obs
         return self.task.observations(self), dones, extras, reward_state
+
+    def _launch(self, kernel, *args) -> None:
+        """One Warp kernel over the worlds; torch tensors are passed as zero-copy Warp arrays."""
+        inputs = [wp.from_torch(a) if isinstance(a, torch.Tensor) else a for a in args]
+        wp.launch(kernel, dim=self.num_envs, inputs=inputs, device=self.sim.wp_device)
+
+    def _world_vector(self, t: torch.Tensor, dtype: torch.dtype, what: str) -> torch.Tensor:
+        """A task function's (N,) output as a contiguous ``dtype`` tensor (checked on the host, no sync)."""
+        if not isinstance(t, torch.Tensor) or t.shape != (self.num_envs,):
+            got = tuple(t.shape) if isinstance(t, torch.Tensor) else type(t).__name__
+            raise ValueError(f"task {self.task.name!r}: {what} must be a ({self.num_envs},) tensor, got {got}")
+        return t.to(dtype).contiguous()
 
     def _after_physics_call(self) -> GraphedCall:
         """The after-physics part for the current reward slots (one graph per slot layout, LRU-cached)."""

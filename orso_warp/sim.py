@@ -105,6 +105,27 @@ def warp_device(device: str | None) -> str:
     return "cuda:0" if device == "cuda" else device
 
 
+@wp.kernel
+def _unstable_worlds(
+    overflow: wp.array(dtype=int),
+    capacity_bits: int,
+    qpos: wp.array2d(dtype=float),
+    qvel: wp.array2d(dtype=float),
+    max_abs_qvel: float,
+    bad: wp.array(dtype=bool),
+):
+    """Per world: capacity overflow flagged by MuJoCo Warp, a non-finite qpos, or |qvel| >= max (or NaN)."""
+    i = wp.tid()
+    b = (overflow[i] & capacity_bits) != 0
+    for j in range(qpos.shape[1]):
+        if not wp.isfinite(qpos[i, j]):
+            b = True
+    for j in range(qvel.shape[1]):
+        if not (wp.abs(qvel[i, j]) < max_abs_qvel):  # NaN compares False, so NaN is caught
+            b = True
+    bad[i] = b
+
+
 class BatchedSim:
     """``num_envs`` worlds of one MuJoCo model on one Warp device.
 
@@ -227,9 +248,14 @@ class BatchedSim:
 
     def unstable_worlds(self, max_abs_qvel: float = 1e4) -> torch.Tensor:
         """(N,) bool: worlds whose state overflowed capacity or went non-finite (diverged)."""
-        bad = (self.overflow & self._capacity_bits) != 0
-        bad |= ~torch.isfinite(self.qpos).all(dim=1)
-        bad |= ~(self.qvel.abs() < max_abs_qvel).all(dim=1)  # NaN compares False, so NaN is caught
+        bad = torch.empty(self.num_envs, dtype=torch.bool, device=self.device)
+        wp.launch(
+            _unstable_worlds,
+            dim=self.num_envs,
+            inputs=[self.d.overflow, self._capacity_bits, self.d.qpos, self.d.qvel, max_abs_qvel],
+            outputs=[wp.from_torch(bad)],
+            device=self.wp_device,
+        )
         return bad
 
     def get_state(self) -> dict[str, torch.Tensor]:
