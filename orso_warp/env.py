@@ -7,7 +7,7 @@ per-step host sync. Episode task metrics of finished worlds are reported in
 ``extras["episode_metric"]`` (NaN where no episode ended) for the caller to aggregate.
 
 On CUDA one step is three graph launches: the actions part, the physics graph (``BatchedSim``) and
-the after-physics part (captured once per reward-slot layout), instead of ~300 launches from Python.
+the after-physics part (captured once per reward-slot layout), instead of ~200 launches from Python.
 """
 
 from __future__ import annotations
@@ -186,8 +186,8 @@ class OrsoEnv(VecEnv):
         self.last_terminated = torch.zeros(n, dtype=torch.bool, device=dev)
         self._actions_in = torch.zeros(n, self.num_actions, device=dev)
         """The step's actions, copied in: the address the captured graph reads."""
-        # On CUDA the torch work before and after the physics graph is captured too (CUDA graphs);
-        # that turns ~300 kernel launches from Python per step into two graph launches.
+        # On CUDA the work before and after the physics graph is captured too (CUDA graphs): a step is
+        # three graph launches instead of ~200 kernel launches from Python.
         self._capture_step = self.device.type == "cuda" and self.cfg.use_cuda_graph and self.cfg.capture_env_step
         self._apply_actions_graphed = GraphedCall(
             self._apply_actions, f"{t.name} actions", self.sim.torch_stream, enabled=self._capture_step,

@@ -310,3 +310,13 @@ def test_env_step_has_no_host_round_trips(env_factory, task_name):
         for _ in range(3):
             env.step(actions)
     assert rec.seen == []
+
+
+def test_a_task_function_of_the_wrong_shape_is_a_clear_error(variant, env_factory):
+    """termination and task metric must be one value per world; anything else names the function."""
+    bad_term = variant("cartpole", terminated=lambda env: torch.zeros(env.num_envs, 2, dtype=torch.bool))
+    with pytest.raises(ValueError, match=r"terminated must be a \(4,\) tensor, got \(4, 2\)"):
+        env_factory(bad_term).step(torch.zeros(4, 1))
+    bad_metric = variant("cartpole", task_metric=lambda env: 1.0)
+    with pytest.raises(ValueError, match=r"task_metric must be a \(4,\) tensor, got float"):
+        env_factory(bad_metric).step(torch.zeros(4, 1))
