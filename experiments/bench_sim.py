@@ -2,8 +2,8 @@
 
 physics-only: frame_skip x mjw.step captured in one CUDA graph and replayed (as mujoco_warp's
 testspeed does), random fixed controls. env loop: OrsoEnv.step with uniform random actions, i.e.
-physics + observations + task metric + human reward + termination + masked auto-reset, as the env
-runs by default (on CUDA its torch work captured as CUDA graphs around the physics graph).
+physics + observations + task metric + human reward + termination + masked auto-reset, with
+``capture_env_step=True`` (on CUDA the torch work is captured as CUDA graphs around the physics graph).
 "eager torch" is the same loop with ``capture_env_step=False`` (physics graph only), for comparison.
 All are reported in world-steps/s (env-steps/s x frame_skip); the ratio is env loop / physics only.
 

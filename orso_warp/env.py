@@ -6,8 +6,9 @@ auto-resets finished worlds inside the step, as rsl-rl expects. Everything stays
 per-step host sync. Episode task metrics of finished worlds are reported in
 ``extras["episode_metric"]`` (NaN where no episode ended) for the caller to aggregate.
 
-On CUDA one step is three graph launches: the actions part, the physics graph (``BatchedSim``) and
-the after-physics part (captured once per reward-slot layout), instead of ~200 launches from Python.
+With ``capture_env_step`` a CUDA step is three graph launches: the actions part, the physics graph
+(``BatchedSim``) and the after-physics part (captured once per reward-slot layout), instead of ~200
+launches from Python.
 """
 
 from __future__ import annotations
@@ -119,10 +120,12 @@ class EnvConfig:
     seed: int = 0
     use_cuda_graph: bool = True
     """Replay the physics steps from a CUDA graph (Warp's CPU graphs on the CPU)."""
-    capture_env_step: bool = True
+    capture_env_step: bool = False
     """On CUDA, also capture the step's torch work (actions, observations, rewards, termination, resets)
     as CUDA graphs, one per reward-slot layout. Reward code then runs from the graph: Python inside it
-    runs once, at capture (see orso_warp/cuda_graphs.py). A step that cannot be captured runs eagerly."""
+    runs once, at capture (see orso_warp/cuda_graphs.py). A step that cannot be captured runs eagerly.
+    Off by default until tests/test_step_graphs.py (CUDA only: graphed step == eager step) has run on
+    a GPU; no GPU was available when it was written."""
     strict_actions: bool = False
     """Raise on non-finite actions (one host sync per step). Off in training: NaNs are zeroed and counted."""
     return_final_obs: bool = False
@@ -186,8 +189,8 @@ class OrsoEnv(VecEnv):
         self.last_terminated = torch.zeros(n, dtype=torch.bool, device=dev)
         self._actions_in = torch.zeros(n, self.num_actions, device=dev)
         """The step's actions, copied in: the address the captured graph reads."""
-        # On CUDA the work before and after the physics graph is captured too (CUDA graphs): a step is
-        # three graph launches instead of ~200 kernel launches from Python.
+        # capture_env_step: the work before and after the physics graph is captured too (CUDA graphs), so
+        # a step is three graph launches instead of ~200 kernel launches from Python.
         self._capture_step = self.device.type == "cuda" and self.cfg.use_cuda_graph and self.cfg.capture_env_step
         self._apply_actions_graphed = GraphedCall(
             self._apply_actions, f"{t.name} actions", self.sim.torch_stream, enabled=self._capture_step,
