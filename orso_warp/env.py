@@ -218,7 +218,11 @@ class OrsoEnv(VecEnv):
 
     # -- VecEnv contract --------------------------------------------------------------------------
     def get_observations(self) -> TensorDict:
-        return TensorDict({"policy": self.task.observations(self)}, batch_size=[self.num_envs])
+        return self._observation_groups(self.task.observations(self))
+
+    def _observation_groups(self, policy_obs: torch.Tensor) -> TensorDict:
+        """rsl-rl's observation TensorDict: the one group "policy"."""
+        return TensorDict({"policy": policy_obs}, batch_size=[self.num_envs])
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         if actions.shape != (self.num_envs, self.num_actions):
@@ -237,7 +241,7 @@ class OrsoEnv(VecEnv):
         if after_physics.captured:  # the next replay overwrites these: hand out copies, as the eager path does
             obs, dones = obs.clone(), dones.clone()
             extras = {k: (v if v is self.episode_metric else v.clone()) for k, v in extras.items()}
-        return TensorDict({"policy": obs}, batch_size=[self.num_envs]), self.rew_buf, dones, extras
+        return self._observation_groups(obs), self.rew_buf, dones, extras
 
     # -- the step, in two graphed parts around the physics graph --------------------------------
     def _apply_actions(self) -> None:
@@ -291,19 +295,21 @@ class OrsoEnv(VecEnv):
 
     def _after_physics_call(self) -> GraphedCall:
         """The after-physics part for the current reward slots (one graph per slot layout, LRU-cached)."""
+        graphs = self._after_physics_graphs
         key = tuple((s.block.start, s.block.stop, id(s.fn)) for s in self.reward_slots)
-        entry = self._after_physics_graphs.pop(key, None)
-        if entry is None:
+        entry = graphs.get(key)
+        if entry is not None:
+            graphs.move_to_end(key)  # most recently used
+        else:
             names = ", ".join(s.name for s in self.reward_slots) or "no reward"
             call = GraphedCall(
                 self._after_physics, f"{self.task.name} env step ({names})", self.sim.torch_stream,
                 enabled=self._capture_step, generators=(self.generator,), fallback_to_eager=True,
             )  # fmt: skip
             # The entry holds the reward functions, so their ids in the key cannot be reused by others.
-            entry = (call, [s.fn for s in self.reward_slots])
-            if len(self._after_physics_graphs) >= MAX_STEP_GRAPHS:
-                self._after_physics_graphs.pop(next(iter(self._after_physics_graphs)))
-        self._after_physics_graphs[key] = entry  # (re)inserted last: most recently used
+            entry = graphs[key] = (call, [s.fn for s in self.reward_slots])
+            if len(graphs) > MAX_STEP_GRAPHS:
+                graphs.popitem(last=False)  # the least recently used layout
         return entry[0]
 
     # -- internals --------------------------------------------------------------------------------
