@@ -7,7 +7,7 @@ per-step host sync. Episode task metrics of finished worlds are reported in
 ``extras["episode_metric"]`` (NaN where no episode ended) for the caller to aggregate.
 
 With ``capture_env_step`` a CUDA step is three graph launches: the actions part, the physics graph
-(``BatchedSim``) and the after-physics part (captured once per reward-slot layout), instead of ~200
+(``BatchedSim``) and the after-physics part (captured once per reward-slot layout), instead of ~50-100
 launches from Python.
 """
 
@@ -190,7 +190,7 @@ class OrsoEnv(VecEnv):
         self._actions_in = torch.zeros(n, self.num_actions, device=dev)
         """The step's actions, copied in: the address the captured graph reads."""
         # capture_env_step: the work before and after the physics graph is captured too (CUDA graphs), so
-        # a step is three graph launches instead of ~200 kernel launches from Python.
+        # a step is three graph launches instead of ~50-100 kernel launches from Python.
         self._capture_step = self.device.type == "cuda" and self.cfg.use_cuda_graph and self.cfg.capture_env_step
         self._apply_actions_graphed = GraphedCall(
             self._apply_actions, f"{t.name} actions", self.sim.torch_stream, enabled=self._capture_step,
@@ -246,7 +246,7 @@ class OrsoEnv(VecEnv):
     # -- the step, in two graphed parts around the physics graph --------------------------------
     def _apply_actions(self) -> None:
         """Clamp the policy's actions (non-finite ones zeroed and counted) and write them into ctrl."""
-        self._launch(_apply_actions_kernel, self._actions_in, self.action_scale, self.actions, self.sim.ctrl, self._counts)
+        self.launch_kernel(_apply_actions_kernel, self._actions_in, self.action_scale, self.actions, self.sim.ctrl, self._counts)
 
     def _after_physics(self) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor], dict[str, torch.Tensor]]:
         """Termination, rewards, task metric and auto-reset of the new physics state; the next observations."""
@@ -258,13 +258,13 @@ class OrsoEnv(VecEnv):
         unstable = self.sim.unstable_worlds()
         task_terminated = self._world_vector(self.task.terminated(self), torch.bool, "terminated")
         terminated, time_outs, dones = (torch.empty(n, dtype=torch.bool, device=dev) for _ in range(3))
-        self._launch(_episode_ends_kernel, task_terminated, unstable, self.max_episode_length,
+        self.launch_kernel(_episode_ends_kernel, task_terminated, unstable, self.max_episode_length,
                      self.episode_length_buf, self._counts, terminated, time_outs, dones, self.last_terminated)  # fmt: skip
 
         metric_step = torch.nan_to_num(self._world_vector(self.task.task_metric(self), torch.float32, "task_metric"), nan=0.0)
         reward_state = self._compute_rewards(metric_step)
         episode_length = torch.empty(n, dtype=torch.long, device=dev)
-        self._launch(_episode_metrics_kernel, metric_step, unstable, dones, self.episode_length_buf,
+        self.launch_kernel(_episode_metrics_kernel, metric_step, unstable, dones, self.episode_length_buf,
                      self.task.metric_reduction == "mean", self.rew_buf, self.metric_sum, self.episode_metric,
                      episode_length)  # fmt: skip
         final_obs = self.task.observations(self) if self.cfg.return_final_obs else None
@@ -281,8 +281,8 @@ class OrsoEnv(VecEnv):
             extras["final_obs"] = final_obs
         return self.task.observations(self), dones, extras, reward_state
 
-    def _launch(self, kernel, *args) -> None:
-        """One Warp kernel over the worlds; torch tensors are passed as zero-copy Warp arrays."""
+    def launch_kernel(self, kernel, *args) -> None:
+        """One Warp kernel over the worlds (tasks use it too); torch tensors go in as zero-copy Warp arrays."""
         inputs = [wp.from_torch(a) if isinstance(a, torch.Tensor) else a for a in args]
         wp.launch(kernel, dim=self.num_envs, inputs=inputs, device=self.sim.wp_device)
 

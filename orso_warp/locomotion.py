@@ -4,6 +4,10 @@ A far target sits at x = 1000 m. The potential is -distance_to_target / dt, so t
 of potential (``progress``) is the speed toward the target in m/s: the task metric, averaged over
 the episode, as in Eureka/ORSO. Everything is read from qpos/qvel of the root free joint and the
 hinge joints, so no kinematics pass is needed per step.
+
+The torso frame (up and heading axes, local velocities, direction to the target) is computed per
+world in two Warp kernels, one for the observations and one for the reward state: one launch each
+instead of ~40 small torch ops each (every op is a kernel launch, or a node of the step's CUDA graph).
 """
 
 from __future__ import annotations
@@ -14,11 +18,157 @@ from pathlib import Path
 
 import mujoco
 import torch
+import warp as wp
 
 from orso_warp.sim import PhysicsOptions
-from orso_warp.task import Task, quat_rotate, quat_rotate_inverse, shipped_path
+from orso_warp.task import Task, shipped_path
 
 TARGET_X = 1000.0
+NUM_ROOT_OBS = 11
+"""Observations before the joint blocks: height, local linear (3) and angular (3) velocity, up_z,
+heading_proj, sin and cos of the angle to the target."""
+
+
+# -- the torso frame, per world ------------------------------------------------------------------
+# qpos[i, 0:7] is the root free joint (position, quaternion w x y z); qvel[i, 0:6] its linear velocity
+# in the world frame and angular velocity in the body frame (MuJoCo's free-joint convention).
+@wp.func
+def _torso_quat(qpos: wp.array2d(dtype=float), i: int) -> wp.quat:
+    return wp.quat(qpos[i, 4], qpos[i, 5], qpos[i, 6], qpos[i, 3])  # Warp's quat is x, y, z, w
+
+
+@wp.func
+def _horizontal_unit(v: wp.vec3) -> wp.vec3:
+    h = wp.vec3(v[0], v[1], 0.0)
+    return h / wp.max(wp.length(h), 1e-6)
+
+
+@wp.func
+def _target_direction(qpos: wp.array2d(dtype=float), target: wp.array2d(dtype=float), i: int) -> wp.vec3:
+    """Unit horizontal direction from the torso to the target, in the world frame."""
+    return _horizontal_unit(wp.vec3(target[i, 0] - qpos[i, 0], target[i, 1] - qpos[i, 1], 0.0))
+
+
+@wp.func
+def _heading_proj(q: wp.quat, to_target: wp.vec3) -> float:
+    """Cosine of the angle between the torso's horizontal heading (local x) and the target direction."""
+    return wp.dot(_horizontal_unit(wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0))), to_target)
+
+
+@wp.func
+def _dof_pos_scaled(qpos: wp.array2d(dtype=float), lower: wp.array(dtype=float), upper: wp.array(dtype=float),
+                    i: int, j: int) -> float:  # fmt: skip
+    return 2.0 * (qpos[i, 7 + j] - lower[j]) / (upper[j] - lower[j]) - 1.0
+
+
+@wp.func
+def _potential(qpos: wp.array2d(dtype=float), target: wp.array2d(dtype=float), i: int, dt: float) -> float:
+    """-(horizontal distance to the target) / dt: its change over one step is the speed toward it."""
+    return -wp.length(wp.vec2(target[i, 0] - qpos[i, 0], target[i, 1] - qpos[i, 1])) / dt
+
+
+@wp.kernel
+def _update_potentials_kernel(
+    qpos: wp.array2d(dtype=float),
+    target: wp.array2d(dtype=float),
+    dt: float,
+    potentials: wp.array(dtype=float),
+    prev_potentials: wp.array(dtype=float),
+):
+    i = wp.tid()
+    prev_potentials[i] = potentials[i]
+    potentials[i] = _potential(qpos, target, i, dt)
+
+
+@wp.kernel
+def _reset_kernel(
+    mask: wp.array(dtype=bool),
+    init_qpos: wp.array(dtype=float),
+    uniform_qpos: wp.array2d(dtype=float),
+    uniform_qvel: wp.array2d(dtype=float),
+    noise: float,
+    dt: float,
+    qpos: wp.array2d(dtype=float),
+    qvel: wp.array2d(dtype=float),
+    target: wp.array2d(dtype=float),
+    potentials: wp.array(dtype=float),
+    prev_potentials: wp.array(dtype=float),
+):
+    """Masked worlds: the initial pose with uniform +-noise on the joints, +-noise on every velocity."""
+    i = wp.tid()
+    if not mask[i]:
+        return
+    for k in range(qpos.shape[1]):
+        x = init_qpos[k]
+        if k >= 7:  # hinge joints; the root keeps its initial position and orientation
+            x += (2.0 * uniform_qpos[i, k - 7] - 1.0) * noise
+        qpos[i, k] = x
+    for k in range(qvel.shape[1]):
+        qvel[i, k] = (2.0 * uniform_qvel[i, k] - 1.0) * noise
+    target[i, 2] = init_qpos[2]  # the target at torso height (the potential only reads x, y)
+    p = _potential(qpos, target, i, dt)
+    potentials[i] = p
+    prev_potentials[i] = p
+
+
+@wp.kernel
+def _observations_kernel(
+    qpos: wp.array2d(dtype=float),
+    qvel: wp.array2d(dtype=float),
+    target: wp.array2d(dtype=float),
+    lower: wp.array(dtype=float),
+    upper: wp.array(dtype=float),
+    actions: wp.array2d(dtype=float),
+    obs: wp.array2d(dtype=float),
+):
+    """The policy observation, (N, 11 + 3 J): see the layout in ``observations`` below."""
+    i = wp.tid()
+    q = _torso_quat(qpos, i)
+    to_target = _target_direction(qpos, target, i)
+    vel_local = wp.quat_rotate_inv(q, wp.vec3(qvel[i, 0], qvel[i, 1], qvel[i, 2]))
+    target_local = wp.quat_rotate_inv(q, to_target)
+    angle_to_target = wp.atan2(target_local[1], target_local[0])
+    obs[i, 0] = qpos[i, 2]  # torso height
+    for k in range(3):
+        obs[i, 1 + k] = vel_local[k]
+        obs[i, 4 + k] = qvel[i, 3 + k] * 0.25  # angular velocity, already in the body frame
+    obs[i, 7] = wp.quat_rotate(q, wp.vec3(0.0, 0.0, 1.0))[2]  # up_z
+    obs[i, 8] = _heading_proj(q, to_target)
+    obs[i, 9] = wp.sin(angle_to_target)
+    obs[i, 10] = wp.cos(angle_to_target)
+    nj = lower.shape[0]
+    for j in range(nj):
+        obs[i, NUM_ROOT_OBS + j] = _dof_pos_scaled(qpos, lower, upper, i, j)
+        obs[i, NUM_ROOT_OBS + nj + j] = qvel[i, 6 + j] * 0.1
+        obs[i, NUM_ROOT_OBS + 2 * nj + j] = actions[i, j]
+
+
+@wp.kernel
+def _reward_frame_kernel(
+    qpos: wp.array2d(dtype=float),
+    qvel: wp.array2d(dtype=float),
+    target: wp.array2d(dtype=float),
+    lower: wp.array(dtype=float),
+    upper: wp.array(dtype=float),
+    up: wp.array2d(dtype=float),
+    heading: wp.array2d(dtype=float),
+    heading_proj: wp.array(dtype=float),
+    ang_velocity_world: wp.array2d(dtype=float),
+    dof_pos_scaled: wp.array2d(dtype=float),
+):
+    """The reward state's torso-frame entries (documented in ``locomotion_reward_state_doc``)."""
+    i = wp.tid()
+    q = _torso_quat(qpos, i)
+    up_i = wp.quat_rotate(q, wp.vec3(0.0, 0.0, 1.0))
+    heading_i = wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0))
+    ang_world_i = wp.quat_rotate(q, wp.vec3(qvel[i, 3], qvel[i, 4], qvel[i, 5]))
+    for k in range(3):
+        up[i, k] = up_i[k]
+        heading[i, k] = heading_i[k]
+        ang_velocity_world[i, k] = ang_world_i[k]
+    heading_proj[i] = _heading_proj(q, _target_direction(qpos, target, i))
+    for j in range(lower.shape[0]):
+        dof_pos_scaled[i, j] = _dof_pos_scaled(qpos, lower, upper, i, j)
 
 
 @dataclass
@@ -80,11 +230,7 @@ def make_locomotion_task(spec: LocomotionSpec) -> Task:
         c = device_consts.get(env.device)
         if c is None:
             dev = env.device
-            c = device_consts[env.device] = {
-                "lower": lower.to(dev), "upper": upper.to(dev), "init_qpos": init_qpos.to(dev),
-                "ez": torch.tensor([0.0, 0.0, 1.0], device=dev), "ex": torch.tensor([1.0, 0.0, 0.0], device=dev),
-                "flat": torch.tensor([1.0, 1.0, 0.0], device=dev),
-            }  # fmt: skip
+            c = device_consts[env.device] = {"lower": lower.to(dev), "upper": upper.to(dev), "init_qpos": init_qpos.to(dev)}
         return c
 
     def setup(env) -> dict[str, torch.Tensor]:
@@ -95,65 +241,25 @@ def make_locomotion_task(spec: LocomotionSpec) -> Task:
             "target": torch.tensor([TARGET_X, 0.0, 0.0], device=dev).repeat(n, 1),
         }
 
-    def potential(env) -> torch.Tensor:
-        to_target = env.buffers["target"][:, :2] - env.sim.qpos[:, :2]
-        return -torch.linalg.norm(to_target, dim=1) / env.dt
-
     def reset(env, mask: torch.Tensor) -> None:
-        n = env.num_envs
-        noise = spec.reset_noise
-        qpos = const(env)["init_qpos"].repeat(n, 1)
-        qpos[:, 7:] += (env.rand(n, num_dofs) * 2 - 1) * noise
-        qvel = (env.rand(n, mjm.nv) * 2 - 1) * noise
-        env.sim.qpos.copy_(torch.where(mask[:, None], qpos, env.sim.qpos))
-        env.sim.qvel.copy_(torch.where(mask[:, None], qvel, env.sim.qvel))
-        env.buffers["target"][:, 2] = torch.where(mask, qpos[:, 2], env.buffers["target"][:, 2])
-        p = potential(env)
-        for k in ("potentials", "prev_potentials"):
-            env.buffers[k].copy_(torch.where(mask, p, env.buffers[k]))
+        n, b = env.num_envs, env.buffers
+        uniform_qpos, uniform_qvel = env.rand(n, num_dofs), env.rand(n, mjm.nv)
+        env.launch_kernel(_reset_kernel, mask, const(env)["init_qpos"], uniform_qpos, uniform_qvel, spec.reset_noise,
+                          env.dt, env.sim.qpos, env.sim.qvel, b["target"], b["potentials"], b["prev_potentials"])  # fmt: skip
 
     def post_physics(env) -> None:
-        env.buffers["prev_potentials"].copy_(env.buffers["potentials"])
-        env.buffers["potentials"].copy_(potential(env))
-
-    def body_frame(env):
-        q = env.sim.qpos[:, 3:7]
-        n, c = env.num_envs, const(env)
-        up, heading = quat_rotate(q, c["ez"].expand(n, 3)), quat_rotate(q, c["ex"].expand(n, 3))
-        to_target = (env.buffers["target"] - env.sim.qpos[:, :3]) * c["flat"]  # horizontal direction
-        to_target = to_target / torch.linalg.norm(to_target, dim=1, keepdim=True).clamp(min=1e-6)
-        heading_flat = heading * c["flat"]
-        heading_flat = heading_flat / torch.linalg.norm(heading_flat, dim=1, keepdim=True).clamp(min=1e-6)
-        heading_proj = (heading_flat * to_target).sum(dim=1)
-        return q, up, heading, heading_proj, to_target
-
-    def dof_pos_scaled(env) -> torch.Tensor:
-        lo, hi = const(env)["lower"], const(env)["upper"]
-        return 2.0 * (env.sim.qpos[:, 7:] - lo) / (hi - lo) - 1.0
+        b = env.buffers
+        env.launch_kernel(_update_potentials_kernel, env.sim.qpos, b["target"], env.dt, b["potentials"], b["prev_potentials"])
 
     def observations(env) -> torch.Tensor:
-        q, up, heading, heading_proj, to_target = body_frame(env)
-        qvel = env.sim.qvel
-        lin_world = qvel[:, 0:3]  # free joint: linear velocity in world, angular in body frame
-        vel_local = quat_rotate_inverse(q, lin_world)
-        ang_local = qvel[:, 3:6]
-        target_local = quat_rotate_inverse(q, to_target)
-        angle_to_target = torch.atan2(target_local[:, 1], target_local[:, 0])
-        return torch.cat(
-            [
-                env.sim.qpos[:, 2:3],  # torso height
-                vel_local,
-                ang_local * 0.25,
-                up[:, 2:3],
-                heading_proj[:, None],
-                torch.sin(angle_to_target)[:, None],
-                torch.cos(angle_to_target)[:, None],
-                dof_pos_scaled(env),
-                qvel[:, 6:] * 0.1,
-                env.actions,
-            ],
-            dim=1,
-        )
+        # Layout: torso height, local linear velocity (3), body angular velocity * 0.25 (3), up_z,
+        # heading_proj, sin and cos of the angle to the target in the torso frame, then per joint:
+        # dof_pos_scaled (J), joint velocity * 0.1 (J), the last actions (J).
+        obs = torch.empty(env.num_envs, NUM_ROOT_OBS + 3 * num_dofs, device=env.device)
+        c = const(env)
+        env.launch_kernel(_observations_kernel, env.sim.qpos, env.sim.qvel, env.buffers["target"], c["lower"],
+                          c["upper"], env.actions, obs)  # fmt: skip
+        return obs
 
     def terminated(env) -> torch.Tensor:
         return env.sim.qpos[:, 2] < spec.termination_height
@@ -162,23 +268,27 @@ def make_locomotion_task(spec: LocomotionSpec) -> Task:
         return env.buffers["potentials"] - env.buffers["prev_potentials"]
 
     def reward_state(env) -> dict[str, torch.Tensor]:
-        q, up, heading, heading_proj, _ = body_frame(env)
+        n, dev, c = env.num_envs, env.device, const(env)
+        up, heading, ang_world = (torch.empty(n, 3, device=dev) for _ in range(3))
+        heading_proj, dof_scaled = torch.empty(n, device=dev), torch.empty(n, num_dofs, device=dev)
+        env.launch_kernel(_reward_frame_kernel, env.sim.qpos, env.sim.qvel, env.buffers["target"], c["lower"],
+                          c["upper"], up, heading, heading_proj, ang_world, dof_scaled)  # fmt: skip
         qvel = env.sim.qvel
         b = env.buffers
         return {
             "torso_position": env.sim.qpos[:, 0:3],
-            "torso_rotation": q,
+            "torso_rotation": env.sim.qpos[:, 3:7],
             "torso_velocity": qvel[:, 0:3],
-            "torso_ang_velocity": quat_rotate(q, qvel[:, 3:6]),
+            "torso_ang_velocity": ang_world,
             "up_vector": up,
             "heading_vector": heading,
             "up_proj": up[:, 2],
             "heading_proj": heading_proj,
             "dof_pos": env.sim.qpos[:, 7:],
             "dof_vel": qvel[:, 6:],
-            "dof_pos_scaled": dof_pos_scaled(env),
-            "dof_limit_lower": const(env)["lower"],
-            "dof_limit_upper": const(env)["upper"],
+            "dof_pos_scaled": dof_scaled,
+            "dof_limit_lower": c["lower"],
+            "dof_limit_upper": c["upper"],
             "potentials": b["potentials"],
             "prev_potentials": b["prev_potentials"],
             "progress": b["potentials"] - b["prev_potentials"],
@@ -193,7 +303,7 @@ def make_locomotion_task(spec: LocomotionSpec) -> Task:
         name=spec.name,
         mjcf=spec.mjcf,
         description=spec.description,
-        num_obs=9 + 3 * num_dofs + 2,
+        num_obs=NUM_ROOT_OBS + 3 * num_dofs,
         frame_skip=spec.frame_skip,
         episode_length=spec.episode_length,
         action_scale=spec.action_scale,

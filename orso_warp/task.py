@@ -154,17 +154,3 @@ def get_task(name: str) -> Task:
         return load_task_file(shipped)
     known = sorted(set(_REGISTRY) | set(shipped_task_names()))
     raise KeyError(f"unknown task {name!r}; known tasks: {', '.join(known)}")
-
-
-# -- helpers shared by the locomotion tasks ------------------------------------------------------
-def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate vectors v (N, 3) by unit quaternions q (N, 4) in MuJoCo's w, x, y, z order."""
-    w, xyz = q[:, :1], q[:, 1:]
-    t = 2.0 * torch.linalg.cross(xyz, v)
-    return v + w * t + torch.linalg.cross(xyz, t)
-
-
-def quat_rotate_inverse(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate world vectors v (N, 3) into the frame of q (N, 4, wxyz)."""
-    conj = torch.cat([q[:, :1], -q[:, 1:]], dim=1)
-    return quat_rotate(conj, v)

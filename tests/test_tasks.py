@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import re
 
+import mujoco
+import numpy as np
 import pytest
 import torch
 from conftest import zeros_action
@@ -104,6 +106,54 @@ def test_locomotion_termination_height(env_factory):
     _, _, dones, extras = env.step(zeros_action(env))
     assert extras["terminated"].tolist() == [False, True, False] and dones[1]
     assert env.reward_state["terminated"].tolist() == [False, True, False]
+
+
+@pytest.mark.parametrize("task_name", ["ant", "humanoid"])
+def test_locomotion_torso_frame_matches_mujoco(env_factory, task_name):
+    """The torso-frame kernels against MuJoCo C's quaternion rotation, for random poses and velocities."""
+    n = 5
+    env = env_factory(task_name, num_envs=n)
+    gen = torch.Generator().manual_seed(1)
+    quat = torch.randn(n, 4, generator=gen)
+    env.sim.qpos[:, 0:3] = torch.randn(n, 3, generator=gen) * 3
+    env.sim.qpos[:, 3:7] = quat / quat.norm(dim=1, keepdim=True)
+    env.sim.qvel[:] = torch.randn(env.sim.qvel.shape, generator=gen)
+    env.actions[:] = torch.rand(env.actions.shape, generator=gen) * 2 - 1
+    state, obs = env.task.reward_state(env), env.task.observations(env)
+
+    def rotate(q, v, inverse=False):
+        q = q.copy()
+        if inverse:
+            mujoco.mju_negQuat(q, q.copy())
+        out = np.zeros(3)
+        mujoco.mju_rotVecQuat(out, np.asarray(v, dtype=np.float64), q)
+        return out
+
+    qpos, qvel, target = (t.double().numpy() for t in (env.sim.qpos, env.sim.qvel, env.buffers["target"]))
+    j = env.num_actions
+    for i in range(n):
+        q = qpos[i, 3:7]
+        up, heading = rotate(q, [0, 0, 1]), rotate(q, [1, 0, 0])
+        to_target = np.array([*(target[i, :2] - qpos[i, :2]), 0.0])
+        to_target /= np.linalg.norm(to_target)
+        heading_flat = np.array([heading[0], heading[1], 0.0]) / np.linalg.norm(heading[:2])
+        target_local = rotate(q, to_target, inverse=True)
+        angle = np.arctan2(target_local[1], target_local[0])
+        scaled = 2 * (qpos[i, 7:] - env.mjm.jnt_range[1:, 0]) / np.diff(env.mjm.jnt_range[1:], axis=1)[:, 0] - 1
+        expected_state = {
+            "up_vector": up, "heading_vector": heading, "up_proj": up[2],
+            "heading_proj": heading_flat @ to_target, "torso_ang_velocity": rotate(q, qvel[i, 3:6]),
+            "dof_pos_scaled": scaled,
+        }  # fmt: skip
+        for key, want in expected_state.items():
+            np.testing.assert_allclose(state[key][i].numpy(), want, atol=1e-5, err_msg=key)
+        expected_obs = np.concatenate([
+            [qpos[i, 2]], rotate(q, qvel[i, 0:3], inverse=True), qvel[i, 3:6] * 0.25, [up[2]],
+            [heading_flat @ to_target, np.sin(angle), np.cos(angle)], scaled, qvel[i, 6:] * 0.1,
+            env.actions[i].double().numpy(),
+        ])  # fmt: skip
+        assert obs.shape == (n, 11 + 3 * j)
+        np.testing.assert_allclose(obs[i].numpy(), expected_obs, atol=1e-5)
 
 
 def test_cartpole_metric_is_the_episode_length(env_factory, variant):
