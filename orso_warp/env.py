@@ -196,6 +196,8 @@ class OrsoEnv(VecEnv):
             self._apply_actions, f"{t.name} actions", self.sim.torch_stream, enabled=self._capture_step,
             fallback_to_eager=True,
         )  # fmt: skip
+        self._checked_kernels: set[wp.Kernel] = set()
+        """Kernels launched once with full argument checks (see ``launch_kernel``)."""
         self._after_physics_graphs: OrderedDict[tuple, tuple[GraphedCall, list[RewardFn]]] = OrderedDict()
         self.reset_all()
 
@@ -282,9 +284,16 @@ class OrsoEnv(VecEnv):
         return self.task.observations(self), dones, extras, reward_state
 
     def launch_kernel(self, kernel, *args) -> None:
-        """One Warp kernel over the worlds (tasks use it too); torch tensors go in as zero-copy Warp arrays."""
-        inputs = [wp.from_torch(a) if isinstance(a, torch.Tensor) else a for a in args]
+        """One Warp kernel over the worlds (tasks use it too); torch tensors go in as zero-copy Warp arrays.
+
+        The first launch of each kernel wraps them as ``wp.array`` (Warp checks dtypes and dimensions
+        against the kernel's signature); later launches pass bare array descriptors, which skips those
+        checks and most of the host cost of a launch (the per-step shapes and dtypes do not change).
+        """
+        checked = kernel in self._checked_kernels
+        inputs = [wp.from_torch(a, return_ctype=checked) if isinstance(a, torch.Tensor) else a for a in args]
         wp.launch(kernel, dim=self.num_envs, inputs=inputs, device=self.sim.wp_device)
+        self._checked_kernels.add(kernel)
 
     def _world_vector(self, t: torch.Tensor, dtype: torch.dtype, what: str) -> torch.Tensor:
         """A task function's (N,) output as a contiguous ``dtype`` tensor (checked on the host, no sync)."""

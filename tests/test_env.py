@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+import warp as wp
 from conftest import HostRoundTrips, zeros_action
 
 from orso_warp.env import RewardSlot
@@ -320,3 +321,21 @@ def test_a_task_function_of_the_wrong_shape_is_a_clear_error(variant, env_factor
     bad_metric = variant("cartpole", task_metric=lambda env: 1.0)
     with pytest.raises(ValueError, match=r"task_metric must be a \(4,\) tensor, got float"):
         env_factory(bad_metric).step(torch.zeros(4, 1))
+
+
+@wp.kernel
+def _double_kernel(values: wp.array(dtype=float), out: wp.array(dtype=float)):
+    i = wp.tid()
+    out[i] = 2.0 * values[i]
+
+
+def test_launch_kernel_checks_arguments_on_the_first_launch(env_factory):
+    """A task's own kernel: a wrong dtype is refused at the first launch; later launches take the fast path."""
+    env = env_factory("cartpole", num_envs=4)
+    out = torch.zeros(4)
+    with pytest.raises(RuntimeError, match="dtype"):
+        env.launch_kernel(_double_kernel, torch.ones(4, dtype=torch.long), out)
+    env.launch_kernel(_double_kernel, torch.arange(4.0), out)
+    assert out.tolist() == [0.0, 2.0, 4.0, 6.0]
+    env.launch_kernel(_double_kernel, torch.arange(4.0) + 1, out)  # descriptors only, same result
+    assert out.tolist() == [2.0, 4.0, 6.0, 8.0]
