@@ -6,6 +6,8 @@ physics + observations + task metric + human reward + termination + masked auto-
 ``capture_env_step=True`` (on CUDA the torch work is captured as CUDA graphs around the physics graph).
 "eager torch" is the same loop with ``capture_env_step=False`` (physics graph only), for comparison.
 All are reported in world-steps/s (env-steps/s x frame_skip); the ratio is env loop / physics only.
+"host ms" is the time Python took to issue one env step (before the final synchronize): when it is
+close to the step's wall time (1000 x worlds x frame_skip / rate), the loop is host-bound.
 
     python experiments/bench_sim.py                     # cartpole, ant, humanoid at 1024/4096/8192
     python experiments/bench_sim.py --tasks humanoid --worlds 4096 --steps 200
@@ -44,7 +46,8 @@ def physics_only(task, n: int, steps: int, warmup: int, device: str | None) -> f
     return n * steps * task.frame_skip / (time.perf_counter() - t0)
 
 
-def env_loop(task, n: int, steps: int, warmup: int, device: str | None, capture: bool = True) -> tuple[float, int]:
+def env_loop(task, n: int, steps: int, warmup: int, device: str | None, capture: bool = True) -> tuple[float, float, int]:
+    """World-steps/s, host ms per step, unstable worlds."""
     env = OrsoEnv(task, EnvConfig(num_envs=n, device=device, capture_env_step=capture))
     human = load_candidate_file(task.human_reward)
     env.set_reward_slots([RewardSlot(slice(0, n), human.fn, "human")])
@@ -55,9 +58,10 @@ def env_loop(task, n: int, steps: int, warmup: int, device: str | None, capture:
     t0 = time.perf_counter()
     for _ in range(steps):
         env.step(actions.uniform_(-1, 1))
+    host = time.perf_counter() - t0
     _sync(env.device)
     dt = time.perf_counter() - t0
-    return n * steps * task.frame_skip / dt, int(env.unstable_count)
+    return n * steps * task.frame_skip / dt, 1e3 * host / steps, int(env.unstable_count)
 
 
 def main() -> None:
@@ -72,16 +76,18 @@ def main() -> None:
     dev = "cuda" if args.device is None and wp.get_cuda_device_count() > 0 else (args.device or "cpu")
     name = torch.cuda.get_device_name() if dev.startswith("cuda") else "CPU"
     print(f"device: {name}  date: {time.strftime('%Y-%m-%d')}  steps: {args.steps}")
-    print("| task | worlds | frame_skip | physics only | env loop | ratio | env loop, eager torch | ratio | unstable |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| task | worlds | frame_skip | physics only | env loop | ratio | host ms | env loop, eager torch | ratio "
+          "| host ms | unstable |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for tname in args.tasks:
         task = get_task(tname)
         for n in args.worlds:
             phys = physics_only(task, n, args.steps, args.warmup, dev)
-            envr, unstable = env_loop(task, n, args.steps, args.warmup, dev)
-            eager, _ = env_loop(task, n, args.steps, args.warmup, dev, capture=False)
+            envr, host, unstable = env_loop(task, n, args.steps, args.warmup, dev)
+            eager, eager_host, _ = env_loop(task, n, args.steps, args.warmup, dev, capture=False)
             print(f"| {tname} | {n} | {task.frame_skip} | {phys / 1e6:.3f} M | {envr / 1e6:.3f} M | "
-                  f"**{envr / phys:.2f}** | {eager / 1e6:.3f} M | {eager / phys:.2f} | {unstable} |", flush=True)
+                  f"**{envr / phys:.2f}** | {host:.2f} | {eager / 1e6:.3f} M | {eager / phys:.2f} | {eager_host:.2f} "
+                  f"| {unstable} |", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":
