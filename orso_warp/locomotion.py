@@ -5,9 +5,10 @@ of potential (``progress``) is the speed toward the target in m/s: the task metr
 the episode, as in Eureka/ORSO. Everything is read from qpos/qvel of the root free joint and the
 hinge joints, so no kinematics pass is needed per step.
 
-The torso frame (up and heading axes, local velocities, direction to the target) is computed per
-world in two Warp kernels, one for the observations and one for the reward state: one launch each
-instead of ~40 small torch ops each (every op is a kernel launch, or a node of the step's CUDA graph).
+The per-world math is four Warp kernels: the torso frame (up and heading axes, local velocities,
+direction to the target) for the observations and for the reward state, the potentials, and the
+masked reset. One launch each instead of ~110 small torch ops per step in all (every torch op is a
+kernel launch from Python, or a node of the step's CUDA graph).
 """
 
 from __future__ import annotations
