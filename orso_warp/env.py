@@ -261,14 +261,14 @@ class OrsoEnv(VecEnv):
         task_terminated = self._world_vector(self.task.terminated(self), torch.bool, "terminated")
         terminated, time_outs, dones = (torch.empty(n, dtype=torch.bool, device=dev) for _ in range(3))
         self.launch_kernel(_episode_ends_kernel, task_terminated, unstable, self.max_episode_length,
-                     self.episode_length_buf, self._counts, terminated, time_outs, dones, self.last_terminated)  # fmt: skip
+                           self.episode_length_buf, self._counts, terminated, time_outs, dones, self.last_terminated)  # fmt: skip
 
         metric_step = torch.nan_to_num(self._world_vector(self.task.task_metric(self), torch.float32, "task_metric"), nan=0.0)
         reward_state = self._compute_rewards(metric_step)
         episode_length = torch.empty(n, dtype=torch.long, device=dev)
         self.launch_kernel(_episode_metrics_kernel, metric_step, unstable, dones, self.episode_length_buf,
-                     self.task.metric_reduction == "mean", self.rew_buf, self.metric_sum, self.episode_metric,
-                     episode_length)  # fmt: skip
+                           self.task.metric_reduction == "mean", self.rew_buf, self.metric_sum, self.episode_metric,
+                           episode_length)  # fmt: skip
         final_obs = self.task.observations(self) if self.cfg.return_final_obs else None
 
         self._reset(dones)
