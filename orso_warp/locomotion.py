@@ -51,9 +51,9 @@ def _target_direction(qpos: wp.array2d(dtype=float), target: wp.array2d(dtype=fl
 
 
 @wp.func
-def _heading_proj(q: wp.quat, to_target: wp.vec3) -> float:
-    """Cosine of the angle between the torso's horizontal heading (local x) and the target direction."""
-    return wp.dot(_horizontal_unit(wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0))), to_target)
+def _heading_proj(heading: wp.vec3, to_target: wp.vec3) -> float:
+    """Cosine of the angle between the torso's horizontal heading (its local x in the world) and the target direction."""
+    return wp.dot(_horizontal_unit(heading), to_target)
 
 
 @wp.func
@@ -134,7 +134,7 @@ def _observations_kernel(
         obs[i, 1 + k] = vel_local[k]
         obs[i, 4 + k] = qvel[i, 3 + k] * 0.25  # angular velocity, already in the body frame
     obs[i, 7] = wp.quat_rotate(q, wp.vec3(0.0, 0.0, 1.0))[2]  # up_z
-    obs[i, 8] = _heading_proj(q, to_target)
+    obs[i, 8] = _heading_proj(wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0)), to_target)
     obs[i, 9] = wp.sin(angle_to_target)
     obs[i, 10] = wp.cos(angle_to_target)
     nj = lower.shape[0]
@@ -167,7 +167,7 @@ def _reward_frame_kernel(
         up[i, k] = up_i[k]
         heading[i, k] = heading_i[k]
         ang_velocity_world[i, k] = ang_world_i[k]
-    heading_proj[i] = _heading_proj(q, _target_direction(qpos, target, i))
+    heading_proj[i] = _heading_proj(heading_i, _target_direction(qpos, target, i))
     for j in range(lower.shape[0]):
         dof_pos_scaled[i, j] = _dof_pos_scaled(qpos, lower, upper, i, j)
 
