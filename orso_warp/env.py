@@ -232,9 +232,11 @@ class OrsoEnv(VecEnv):
                 f"{self.task.name}: actions must have shape ({self.num_envs}, {self.num_actions}), "
                 f"got {tuple(actions.shape)}"
             )
-        if self.cfg.strict_actions and not bool(torch.isfinite(actions).all()):
-            rows = (~torch.isfinite(actions).all(dim=1)).nonzero().flatten().tolist()[:8]
-            raise ValueError(f"{self.task.name}: non-finite actions in env slots {rows}")
+        if self.cfg.strict_actions:
+            finite_rows = torch.isfinite(actions).all(dim=1)
+            if not bool(finite_rows.all()):
+                rows = (~finite_rows).nonzero().flatten().tolist()[:8]
+                raise ValueError(f"{self.task.name}: non-finite actions in env slots {rows}")
         self._actions_in.copy_(actions)
         self._apply_actions_graphed()
         self.sim.step()
