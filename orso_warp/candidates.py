@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 
 from orso_warp import sandbox
-from orso_warp.cuda_graphs import capture_in_progress
+from orso_warp.cuda_graphs import is_capture_failure
 from orso_warp.task import RewardFn, Task
 
 
@@ -75,7 +75,8 @@ def record_reward_states(
     small batch. ``device``: the run's default (CUDA when present), so the run's compiled kernels serve."""
     from orso_warp.env import EnvConfig, OrsoEnv
 
-    env = OrsoEnv(task, EnvConfig(num_envs=num_envs, device=device, seed=seed))
+    # Eager: a short rollout, which capturing its step would slow down rather than speed up.
+    env = OrsoEnv(task, EnvConfig(num_envs=num_envs, device=device, seed=seed, capture_env_step=False))
     gen = torch.Generator(device=env.device).manual_seed(seed)
     states = []
     for _ in range(steps):
@@ -173,7 +174,7 @@ class GuardedReward:
             elif reward.shape != (n,):  # later calls: the cheap host-side part only
                 raise ValueError(f"reward has shape {tuple(reward.shape)}, expected ({n},)")
         except Exception as e:  # an untrusted reward may raise anything: isolate it, report it
-            if capture_in_progress():  # e.g. a host sync, which a CUDA graph cannot hold: the env runs eagerly
+            if is_capture_failure(e):  # e.g. a host sync, which a CUDA graph cannot hold: the env runs eagerly
                 raise
             self.error = f"{type(e).__name__}: {e}"
             return torch.zeros(n, device=self.device), {}

@@ -13,8 +13,8 @@ t.any():``) cannot be captured at all.
 
 from __future__ import annotations
 
-import contextlib
 import logging
+import warnings
 from collections.abc import Callable
 from typing import Generic, TypeVar
 
@@ -31,6 +31,31 @@ def capture_in_progress() -> bool:
     """True while a ``GraphedCall`` is capturing. An op that fails then failed because of the capture
     (e.g. a host sync), so the reward guard lets the error reach the capture instead of blaming the reward."""
     return _captures_in_progress > 0
+
+
+def is_capture_failure(e: BaseException) -> bool:
+    """Whether ``e``, raised inside a capture, is the capture's fault: a CUDA call a capture cannot hold
+    (a host sync such as ``.item()`` or ``if t.any():`` raises ``torch.AcceleratorError``), not a bug of
+    the code being captured."""
+    return capture_in_progress() and (isinstance(e, torch.AcceleratorError) or "captur" in str(e).lower())
+
+
+def _end_generator_capture(generators: tuple[torch.Generator, ...], stream: torch.cuda.Stream) -> None:
+    """Take ``generators`` out of capture mode after a capture that CUDA invalidated.
+
+    Torch ends a generator's capture mode only when ``capture_end`` succeeds; after an invalidated
+    capture every later draw from it raises ("Offset increment outside graph capture"). An empty
+    capture with the generators registered begins and ends that mode cleanly; it draws nothing.
+    """
+    if not generators:
+        return
+    empty = torch.cuda.CUDAGraph()
+    for g in generators:
+        empty.register_generator_state(g)
+    with torch.cuda.stream(stream), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # torch warns that the graph is empty: it is meant to be
+        empty.capture_begin(capture_error_mode="thread_local")
+        empty.capture_end()
 
 
 class GraphedCall(Generic[T]):
@@ -103,21 +128,32 @@ class GraphedCall(Generic[T]):
                 try:
                     outputs = self.fn()
                 except BaseException:
-                    with contextlib.suppress(Exception):  # the capture is void; end it, report fn's error
-                        graph.capture_end()
+                    self._end_capture(graph, reraise=False)  # the capture is void; report fn's error
                     raise
-                graph.capture_end()
+                self._end_capture(graph, reraise=True)
         except Exception as e:
-            if not self.fallback_to_eager:
-                raise RuntimeError(
-                    f"CUDA graph capture of {self.name!r} failed ({type(e).__name__}: {e}). {self.hint}".rstrip()
-                ) from e
-            self.capture_error = f"{type(e).__name__}: {e}"
-            log.warning("CUDA graph capture of %s failed, running it eagerly from now on: %s", self.name, self.capture_error)
-            return self.fn()  # the capture recorded but did not execute: do the work now
+            error = e
+        else:
+            error = None
         finally:
             _captures_in_progress -= 1
+        if error is not None:
+            if not self.fallback_to_eager:
+                raise RuntimeError(
+                    f"CUDA graph capture of {self.name!r} failed ({type(error).__name__}: {error}). {self.hint}".rstrip()
+                ) from error
+            self.capture_error = f"{type(error).__name__}: {error}"
+            log.warning("CUDA graph capture of %s failed, running it eagerly from now on: %s", self.name, self.capture_error)
+            return self.fn()  # the capture recorded but did not execute: do the work now, as an eager call
         torch.cuda.current_stream().wait_stream(self.stream)  # type: ignore[arg-type]
         self.graph, self.outputs = graph, outputs
         graph.replay()  # the capture recorded without executing
         return outputs
+
+    def _end_capture(self, graph: torch.cuda.CUDAGraph, reraise: bool) -> None:
+        try:
+            graph.capture_end()
+        except Exception:  # CUDA invalidated the capture (fn made a call that a capture cannot hold)
+            _end_generator_capture(self.generators, self.stream)  # type: ignore[arg-type]
+            if reraise:
+                raise

@@ -120,12 +120,13 @@ class EnvConfig:
     seed: int = 0
     use_cuda_graph: bool = True
     """Replay the physics steps from a CUDA graph (Warp's CPU graphs on the CPU)."""
-    capture_env_step: bool = False
+    capture_env_step: bool = True
     """On CUDA, also capture the step's torch work (actions, observations, rewards, termination, resets)
     as CUDA graphs, one per reward-slot layout. Reward code then runs from the graph: Python inside it
     runs once, at capture (see orso_warp/cuda_graphs.py). A step that cannot be captured runs eagerly.
-    Off by default until tests/test_step_graphs.py (CUDA only: graphed step == eager step) has run on
-    a GPU; no GPU was available when it was written."""
+    tests/test_step_graphs.py (CUDA only) checks the graphed step against the eager one; without it
+    the env loop of the small tasks is host-bound (docs/benchmarks.md: cartpole 0.39 of physics only
+    eager, 0.99 captured, 4096 worlds on an H200)."""
     strict_actions: bool = False
     """Raise on non-finite actions (one host sync per step). Off in training: NaNs are zeroed and counted."""
     return_final_obs: bool = False
