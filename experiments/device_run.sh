@@ -17,9 +17,11 @@ if [ "$part" != 2 ]; then
 timeout 150 python -m pytest -q -x tests/test_step_graphs.py -p no:cacheprovider 2>&1 | tail -15 | tee "$out/test_step_graphs.txt"
 # 1. env loop vs physics only (issue 2): cartpole, ant (kernels cached by step 0), then humanoid
 timeout 300 python experiments/bench_sim.py --tasks cartpole ant humanoid --steps 200 2>&1 | tee "$out/bench_sim.txt"
-# 1b. a short ORSO run with the defaults (graphed env step, slot layouts changing every selection step)
-timeout 150 python -m orso_warp.cli train --task humanoid --n-iters 40 --budget 2 --iters-per-step 4 \
-  --no-progress --run-dir "$out/train_humanoid" 2>&1 | tail -25 | tee "$out/train_humanoid.txt"
+# 1b. a short ORSO run with the defaults: `orso-warp train --task humanoid --n-iters 40 --budget 2
+#     --iters-per-step 4`, called from Python because the device image has no tyro (the CLI's parser)
+timeout 150 python -c "import sys; from orso_warp.orso import Orso, OrsoConfig
+print(Orso(OrsoConfig(task='humanoid', n_iters=40, budget=2, iters_per_step=4, progress=False, run_dir=sys.argv[1])).run())" \
+  "$out/train_humanoid" 2>&1 | tail -25 | tee "$out/train_humanoid.txt"
 fi
 if [ "$part" != 1 ]; then
 # 2. the whole ORSO loop on humanoid, 4096 envs: one learner, single, split, batched bank (issues 3, 6)
