@@ -27,17 +27,11 @@ T = TypeVar("T")
 _captures_in_progress = 0
 
 
-def capture_in_progress() -> bool:
-    """True while a ``GraphedCall`` is capturing. An op that fails then failed because of the capture
-    (e.g. a host sync), so the reward guard lets the error reach the capture instead of blaming the reward."""
-    return _captures_in_progress > 0
-
-
 def is_capture_failure(e: BaseException) -> bool:
     """Whether ``e``, raised inside a capture, is the capture's fault: a CUDA call a capture cannot hold
     (a host sync such as ``.item()`` or ``if t.any():`` raises ``torch.AcceleratorError``), not a bug of
-    the code being captured."""
-    return capture_in_progress() and (isinstance(e, torch.AcceleratorError) or "captur" in str(e).lower())
+    the code being captured. The reward guard passes these on to the capture and quarantines the rest."""
+    return _captures_in_progress > 0 and (isinstance(e, torch.AcceleratorError) or "captur" in str(e).lower())
 
 
 def _end_generator_capture(generators: tuple[torch.Generator, ...], stream: torch.cuda.Stream) -> None:
@@ -118,6 +112,7 @@ class GraphedCall(Generic[T]):
         graph = torch.cuda.CUDAGraph()
         self.stream.wait_stream(torch.cuda.current_stream())  # type: ignore[union-attr]
         _captures_in_progress += 1
+        error: Exception | None = None
         try:
             for g in self.generators:
                 graph.register_generator_state(g)
@@ -133,8 +128,6 @@ class GraphedCall(Generic[T]):
                 self._end_capture(graph, reraise=True)
         except Exception as e:
             error = e
-        else:
-            error = None
         finally:
             _captures_in_progress -= 1
         if error is not None:

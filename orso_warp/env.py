@@ -125,8 +125,8 @@ class EnvConfig:
     as CUDA graphs, one per reward-slot layout. Reward code then runs from the graph: Python inside it
     runs once, at capture (see orso_warp/cuda_graphs.py). A step that cannot be captured runs eagerly.
     tests/test_step_graphs.py (CUDA only) checks the graphed step against the eager one; without it
-    the env loop of the small tasks is host-bound (docs/benchmarks.md: cartpole 0.39 of physics only
-    eager, 0.99 captured, 4096 worlds on an H200)."""
+    the env loop of the small tasks is host-bound (docs/benchmarks.md: cartpole 0.35 of physics only
+    eager, 1.00 captured, 4096 worlds on an H200)."""
     strict_actions: bool = False
     """Raise on non-finite actions (one host sync per step). Off in training: NaNs are zeroed and counted."""
     return_final_obs: bool = False
