@@ -34,7 +34,7 @@ from tensordict import TensorDict
 
 @dataclass
 class PPOConfig:
-    """rsl-rl 5.x PPO hyper-parameters shared by every arm (one full training = ``n_iters``)."""
+    """rsl-rl 6.x PPO hyper-parameters shared by every arm (one full training = ``n_iters``)."""
 
     num_steps_per_env: int = 24
     """Rollout length per PPO iteration."""
@@ -57,7 +57,7 @@ class PPOConfig:
     desired_kl: float = 0.01
 
     def rsl_rl_cfg(self) -> dict:
-        """The rsl-rl 5.x train config dict this dataclass stands for."""
+        """The rsl-rl 6.x train config dict this dataclass stands for."""
         model = {
             "class_name": "MLPModel",
             "hidden_dims": list(self.hidden_dims),
@@ -209,9 +209,8 @@ class StockArmBank(ArmBank):
     def update(self) -> dict[int, dict[str, float]]:
         out = {}
         for k in self.active_arms():
-            losses = self.learners[k].update()
-            losses["learning_rate"] = self.learners[k].learning_rate
-            out[k] = losses
+            losses, _stats = self.learners[k].update()  # rsl-rl 6.x: (mean losses, optimizer/model stats)
+            out[k] = losses | {"learning_rate": self.learners[k].learning_rate}
         return out
 
     def act_inference(self, obs: TensorDict, arm: int) -> torch.Tensor:

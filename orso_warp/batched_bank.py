@@ -7,12 +7,14 @@ one arm; a forward pass gathers each block's arm parameters and runs ``baddbmm``
 once. The block counts are padded to a static maximum, so allocations that change between selection
 steps only rewrite index buffers in place: shapes never change and CUDA graphs are captured once.
 
-Semantics follow rsl-rl 5.x ``PPO`` with ``MLPModel`` actor/critic, ``GaussianDistribution``
+Semantics follow rsl-rl 6.x ``PPO`` with ``MLPModel`` actor/critic, ``GaussianDistribution``
 (scalar std parameter clamped to [1e-6, 1e6]), ``EmpiricalNormalization`` (eps 1e-2) and
-``RolloutStorage.mini_batch_generator`` (one permutation of the first ``num_mini_batches *
-(n*T // num_mini_batches)`` samples, reused by every epoch), per arm: advantages normalised over the
-arm's whole rollout, adaptive learning rate from the arm's own mean KL of each minibatch, actor and
-critic gradient norms clipped separately, Adam with per-arm step counts and learning rates.
+``RolloutStorage.mini_batch_generator`` (one permutation of all ``L = n*T`` samples, reused by every
+epoch; minibatch i is positions ``[i*L // nm, (i+1)*L // nm)`` of it, so sizes differ by at most one),
+per arm: advantages normalised over the arm's whole rollout, adaptive learning rate from the arm's
+own mean KL of each minibatch, actor and critic gradient norms clipped separately, Adam with per-arm
+step counts and learning rates. Reported losses are rsl-rl 6.x's: "entropy" is the entropy *loss*
+(minus the mean entropy).
 """
 
 from __future__ import annotations
@@ -150,7 +152,7 @@ class BatchedArmBank(ArmBank):
         bpa = max(1, blocks_per_arm)
         self.rollout_block = max(1, math.ceil(N / (bpa * K)))
         self.num_rollout_blocks = math.ceil(N / self.rollout_block) + K
-        mb_max = (T * N) // nm
+        mb_max = math.ceil(T * N / nm)  # the largest minibatch: one arm holding every slot
         self.update_block = max(1, math.ceil(mb_max / (bpa * K)))
         self.num_update_blocks = math.ceil(mb_max / self.update_block) + K
         nbr, br, nbu, bu = self.num_rollout_blocks, self.rollout_block, self.num_update_blocks, self.update_block
@@ -166,7 +168,10 @@ class BatchedArmBank(ArmBank):
         self._u_mask = torch.zeros(nbu, bu, device=dev)
         self._arm_n = torch.zeros(K, **li)
         self._arm_start = torch.zeros(K, **li)
-        self._arm_mbs = torch.zeros(K, **li)
+        self._arm_mb_lo = torch.zeros(K, nm, **li)
+        """(num_arms, num_mini_batches) first permutation position of each minibatch of each arm."""
+        self._arm_mb_size = torch.zeros(K, nm, **li)
+        """(num_arms, num_mini_batches) rows of each minibatch of each arm (L // nm or L // nm + 1)."""
         self._arm_used = torch.zeros(K, **li)
         self._arm_active = torch.zeros(K, dtype=torch.bool, device=dev)
         self._perm = torch.zeros(K, T * N, **li)
@@ -336,11 +341,8 @@ class BatchedArmBank(ArmBank):
         u_arm = torch.zeros(self.num_update_blocks, dtype=torch.long)
         u_pos = torch.zeros(self.num_update_blocks, bu, dtype=torch.long)
         u_mask = torch.zeros(self.num_update_blocks, bu)
-        arm_n, arm_start, arm_mbs = (
-            torch.zeros(K, dtype=torch.long),
-            torch.zeros(K, dtype=torch.long),
-            torch.zeros(K, dtype=torch.long),
-        )
+        arm_n, arm_start = torch.zeros(K, dtype=torch.long), torch.zeros(K, dtype=torch.long)
+        mb_lo, mb_size = torch.zeros(K, nm, dtype=torch.long), torch.zeros(K, nm, dtype=torch.long)
         rb = ub = 0
         for k, sl in enumerate(slices):
             if sl is None:
@@ -350,10 +352,13 @@ class BatchedArmBank(ArmBank):
                 raise ValueError(f"arm {k}: bad slice {sl}")
             if (slot_arm[start : sl.stop] != K).any():
                 raise ValueError(f"arm {k}: slice {sl} overlaps another arm")
-            mbs = (n * T) // nm
-            if mbs == 0:
+            L = n * T
+            if L < nm:
                 raise ValueError(f"arm {k}: {n} slots x {T} steps is fewer than {nm} minibatches")
-            arm_n[k], arm_start[k], arm_mbs[k] = n, start, mbs
+            bounds = torch.arange(nm + 1) * L // nm  # rsl-rl 6.x: minibatch i = [i*L // nm, (i+1)*L // nm)
+            mb_lo[k], mb_size[k] = bounds[:-1], bounds[1:] - bounds[:-1]
+            mbs = int(mb_size[k].max())
+            arm_n[k], arm_start[k] = n, start
             slot_arm[start : sl.stop] = k
             for j in range(math.ceil(n / br)):
                 rows = torch.arange(j * br, min(n, (j + 1) * br))
@@ -380,8 +385,9 @@ class BatchedArmBank(ArmBank):
             (self._u_mask, u_mask),
             (self._arm_n, arm_n),
             (self._arm_start, arm_start),
-            (self._arm_mbs, arm_mbs),
-            (self._arm_used, arm_mbs * nm),
+            (self._arm_mb_lo, mb_lo),
+            (self._arm_mb_size, mb_size),
+            (self._arm_used, arm_n * T),
             (self._arm_active, arm_n > 0),
         ):
             dst.copy_(src)
@@ -534,11 +540,11 @@ class BatchedArmBank(ArmBank):
     # ----------------------------------------------------------------------------------------------
     # Update
 
-    def _arm_mean(self, x: torch.Tensor) -> torch.Tensor:
-        """Per-arm mean (K,) of a per-row minibatch tensor (blocks, rows), padded rows excluded."""
+    def _arm_mean(self, x: torch.Tensor, mask: torch.Tensor, i: int) -> torch.Tensor:
+        """Per-arm mean (K,) of a per-row tensor (blocks, rows) of minibatch ``i``, rows outside ``mask`` excluded."""
         s = torch.zeros(self.num_arms, dtype=x.dtype, device=self.device)
-        s = s.index_add(0, self._u_arm, (x * self._u_mask).sum(1))
-        return s / self._arm_mbs.clamp(min=1).to(x.dtype)
+        s = s.index_add(0, self._u_arm, (x * mask).sum(1))
+        return s / self._arm_mb_size[:, i].clamp(min=1).to(x.dtype)
 
     def _update_impl(self) -> None:
         cfg, K, N, T, nm = self.cfg, self.num_arms, self.num_envs, self.num_steps, self.cfg.num_mini_batches
@@ -549,7 +555,7 @@ class BatchedArmBank(ArmBank):
         Pa = self.num_actor_params
         std_off = self._layout[self._std_index][3]
         with torch.no_grad():
-            # Per-arm permutation of the first nm * mbs_k samples (rsl-rl draws one and reuses it every epoch)
+            # Per-arm permutation of all L_k = n_k * T samples (rsl-rl draws one and reuses it every epoch)
             if self.permutation_fn is not None:
                 self._perm.zero_()
                 for k in range(K):
@@ -561,13 +567,15 @@ class BatchedArmBank(ArmBank):
                 pos = torch.arange(L, device=self.device)
                 keys.masked_fill_(pos[None] >= self._arm_used[:, None], 2.0)
                 self._perm.copy_(keys.argsort(dim=1))
-            # Sample index (nm, blocks, rows) of every minibatch in the slot-layout storage
-            mbs, n, start = self._arm_mbs[arm][:, None], self._arm_n[arm][:, None], self._arm_start[arm][:, None]
-            q = torch.stack([i * mbs + self._u_pos for i in range(nm)])
-            q = torch.where(mask.bool(), q, 0)
+            # Sample index (nm, blocks, rows) of every minibatch in the slot-layout storage; minibatch i
+            # of arm k is permutation positions [lo_ki, lo_ki + size_ki), so its row mask depends on i
+            n, start = self._arm_n[arm][:, None], self._arm_start[arm][:, None]
+            lo, size = self._arm_mb_lo[arm].t()[:, :, None], self._arm_mb_size[arm].t()[:, :, None]  # (nm, blocks, 1)
+            mb_mask = (mask.bool() & (self._u_pos < size)).float()  # (nm, blocks, rows)
+            q = torch.where(mb_mask.bool(), lo + self._u_pos, 0)
             loc = self._perm.view(-1)[arm[:, None] * L + q]
             idx = (loc // n.clamp(min=1)) * N + start + loc % n.clamp(min=1)
-            idx = torch.where(mask.bool(), idx, 0)
+            idx = torch.where(mb_mask.bool(), idx, 0)
             mb_xa = self._normalize("actor", self.st_obs["actor"].view(L, -1)[idx].flatten(0, 1), arm.repeat(nm))
             mb_xa = mb_xa.view(nm, *idx.shape[1:], -1)
             if self._shared_obs and not cfg.obs_normalization:
@@ -595,7 +603,7 @@ class BatchedArmBank(ArmBank):
                         var_ratio = (old_std / std).pow(2)
                         t1 = ((mb_mu[i] - mu) / std).pow(2)
                         kl = (0.5 * (var_ratio + t1 - 1 - var_ratio.log())).sum(-1)
-                        kl_mean = self._arm_mean(kl)
+                        kl_mean = self._arm_mean(kl, mb_mask[i], i)
                         lr = self.learning_rate
                         hi = active & (kl_mean > cfg.desired_kl * 2.0)
                         lo = active & (kl_mean < cfg.desired_kl / 2.0) & (kl_mean > 0.0)
@@ -608,11 +616,11 @@ class BatchedArmBank(ArmBank):
                 ratio = torch.exp(logp - mb_logp[i])
                 surrogate = -mb_adv[i] * ratio
                 surrogate_clipped = -mb_adv[i] * torch.clamp(ratio, 1.0 - cfg.clip_param, 1.0 + cfg.clip_param)
-                surrogate_loss = self._arm_mean(torch.max(surrogate, surrogate_clipped))
+                surrogate_loss = self._arm_mean(torch.max(surrogate, surrogate_clipped), mb_mask[i], i)
                 value_clipped = mb_v[i] + (values - mb_v[i]).clamp(-cfg.clip_param, cfg.clip_param)
                 value_losses = (values - mb_ret[i]).pow(2)
                 value_losses_clipped = (value_clipped - mb_ret[i]).pow(2)
-                value_loss = self._arm_mean(torch.max(value_losses, value_losses_clipped))
+                value_loss = self._arm_mean(torch.max(value_losses, value_losses_clipped), mb_mask[i], i)
                 std_arm = self._std(self.flat[:, std_off : std_off + self.num_actions])
                 entropy = (_ENTROPY_CONST + std_arm.log()).sum(-1)
                 loss = surrogate_loss + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
@@ -639,7 +647,7 @@ class BatchedArmBank(ArmBank):
                     self.exp_avg_sq.copy_(torch.where(act, v, self.exp_avg_sq))
                     self.flat.copy_(torch.where(act, p, self.flat))
                     self.adam_step.copy_(step)
-                    self._loss_sums.add_(torch.stack([value_loss, surrogate_loss, entropy], 1).detach().double())
+                    self._loss_sums.add_(torch.stack([value_loss, surrogate_loss, -entropy], 1).detach().double())
 
         with torch.no_grad():
             # Per-arm normaliser update from the arm's whole rollout (EmpiricalNormalization.update)

@@ -1,4 +1,4 @@
-"""The batched env: a task on a ``BatchedSim``, following rsl-rl 5.x's VecEnv contract.
+"""The batched env: a task on a ``BatchedSim``, following rsl-rl 6.x's VecEnv contract.
 
 ``step(actions)`` applies actions, runs physics, computes termination, rewards (one reward function
 per block of env slots: ORSO trains K policies on K blocks of one batch), the task metric, and

@@ -176,6 +176,13 @@ def test_parity_allocation_changes(monkeypatch):
     _run_parity(3, allocations, monkeypatch)
 
 
+def test_parity_uneven_minibatches(monkeypatch):
+    """rsl-rl 6.x uses every sample: with L = n*T not a multiple of num_mini_batches, minibatch i is
+    permutation positions [i*L // nm, (i+1)*L // nm), so the sizes differ (80 samples / 3 = 26, 27, 27)."""
+    cfg = _cfg(num_mini_batches=3)
+    _run_parity(3, [_slices((0, 10), (10, 33), (33, 64))] * 2, monkeypatch, cfg)
+
+
 def test_parity_without_normalization_fixed_schedule(monkeypatch):
     cfg = _cfg(obs_normalization=False, schedule="fixed", entropy_coef=0.0)
     _run_parity(2, [_slices((0, 24), (24, 64))] * 3, monkeypatch, cfg)
