@@ -13,7 +13,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from orso_warp.mcap_log import validate_mcap, write_episode
+from orso_warp.mcap_log import write_episode
+from orso_warp.mcap_read import validate_mcap
 
 
 def chain_xml(nbodies: int) -> str:

@@ -36,14 +36,14 @@ def sync(run: Orso) -> None:
 def time_case(cfg: OrsoConfig, steps: int, warmup: int) -> float:
     """Env-steps/s over ``steps`` timed selection steps (TensorBoard logging off: host-side I/O only)."""
     run = Orso(cfg)
-    run._tb_log = lambda *args, **kwargs: None
+    run.log.iteration = lambda *args, **kwargs: None
     for _ in range(warmup):
-        run._selection_step()
+        run.selection_step()
     sync(run)
     t0 = time.perf_counter()
     env_steps0 = run.total_env_steps
     for _ in range(steps):
-        run._selection_step()
+        run.selection_step()
     sync(run)
     rate = (run.total_env_steps - env_steps0) / (time.perf_counter() - t0)
     run.close()

@@ -1,21 +1,23 @@
 """orso-warp: online reward selection (ORSO) on MuJoCo Warp.
 
 Where things are:
-  sim.py          the batched MuJoCo Warp simulator (torch views, CUDA-graphed steps, masked reset)
-  task.py         the task API and registry (tasks live in envs/<name>/task.py)
-  env.py          the batched env (rsl-rl VecEnv contract, one reward function per slot block)
-  gym_env.py      gymnasium entry points (orso_warp/Cartpole-v0, Ant-v0, Humanoid-v0)
-  candidates.py   reward candidates: loading, validation by rejection sampling, in-run guard
-  sandbox.py      untrusted reward code: AST allow-list, restricted namespace, subprocess validation
-  arms.py         the arm bank interface and the stock rsl-rl learners
-  batched_bank.py K PPO learners as one stacked computation
-  selectors.py    D3RB, ED2RB, EXP3, UCB, ETC, epsilon-greedy, round-robin, naive
-  orso.py         the ORSO loop: budget, selection steps, slot allocation, utilities, resume
-  run_dir.py      the run folder: config, history, checkpoints, summary, plot
-  mcap_log.py     episodes and the selection timeline as MCAP for Foxglove
-  record.py       roll out an arm's policy and write MCAP episodes
-  generate/       reward candidate generators (parametric, LLM)
-  cli.py          the orso-warp command
+  sim.py            the batched MuJoCo Warp simulator (torch views, CUDA-graphed steps, masked reset)
+  task.py           the task API and registry (tasks live in envs/<name>/task.py)
+  env.py            the batched env (rsl-rl VecEnv contract, one reward function per slot block)
+  locomotion.py     the run-forward recipe the ant and humanoid share
+  gym_env.py        gymnasium entry points (orso_warp/Cartpole-v0, Ant-v0, Humanoid-v0)
+  candidates.py     reward candidates: loading, validation by rejection sampling, in-run guard
+  sandbox.py        untrusted reward code: AST allow-list, restricted namespace, subprocess validation
+  arms.py           the arm bank interface and the stock rsl-rl learners
+  batched_bank.py   K PPO learners as one stacked computation (stacked_models, slot_storage, stacked_ppo)
+  selectors.py      D3RB, ED2RB, EXP3, UCB, ETC, epsilon-greedy, round-robin, naive
+  orso.py           the ORSO loop; its parts: config, arm_set, slots, collector, utility, rounds, run_logger
+  run_dir.py        the run folder: paths, atomic writes, history
+  mcap_log.py       episodes and the selection timeline as MCAP for Foxglove (mcap_read.py reads them)
+  record.py         roll out an arm's policy and write MCAP episodes
+  generate/         reward candidate generators (parametric, LLM)
+  provenance.py     commit, versions, device and date beside every result; the lock's pins
+  cli.py            the orso-warp command
 """
 
 import warp as wp

@@ -20,23 +20,21 @@ carry schema encoding ``jsonschema`` and message encoding ``json``. Chunks are z
 Files are written to ``<name>.mcap.tmp``, fsynced and renamed, so a killed writer never leaves a half
 file under the final name; a leftover ``.tmp`` is not an episode and is overwritten by the next try.
 
-The timeline file (``TimelineWriter``, ``write_timeline``) holds one JSON message per selection step on
+The timeline file (``write_timeline``) holds one JSON message per selection step on
 ``/selection`` at log time ``step`` seconds, so Foxglove's clock reads the selection step; the message
 also carries ``env_steps`` for plots against experience. The whole file is rewritten from the run's
 history at every step (5 ms at 100 records, 50 ms at 2000 on 2 cores: O(n) per step, negligible next to
 a PPO iteration), which makes it kill-safe and resumable without any chunk surgery.
 
 ``foxglove_layout``/``write_layout`` build the Foxglove layout (``experiments/foxglove_layout.json``).
+Reading the files back (tests, benchmarks): ``mcap_read.py``.
 """
 
 from __future__ import annotations
 
-import io
 import itertools
 import json
-import os
-import zlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -62,10 +60,8 @@ from foxglove.messages import (
     TriangleListPrimitive,
     Vector3,
 )
-from mcap.decoder import DecoderFactory
-from mcap.reader import make_reader
-from mcap.records import Footer, Schema
-from mcap.stream_reader import StreamReader
+
+from orso_warp.run_dir import atomic_write
 
 WORLD_FRAME = "world"
 SCENE_TOPIC = "/scene"
@@ -185,22 +181,6 @@ def _write_options() -> MCAPWriteOptions:
     return MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_threads=0)
 
 
-def _replace_atomically(path: Path, write: Callable[[Path], None]) -> Path:
-    """Run ``write(tmp)``, fsync, then rename tmp onto ``path``: readers only ever see whole files."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    try:
-        write(tmp)
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    os.replace(tmp, path)
-    return path
-
-
 def _json_type(value: Any) -> dict[str, Any]:
     """A JSON schema for one JSON-able value (used for Foxglove's topic and field hints)."""
     if isinstance(value, bool):
@@ -299,7 +279,7 @@ def write_episode(path: Path, mjm: mujoco.MjModel, times: np.ndarray, xpos: np.n
                 ch.log(msgs[t], log_time=ns)
         writer.close()
 
-    return _replace_atomically(path, write)
+    return atomic_write(path, write)
 
 
 def write_timeline(path: Path, records: Sequence[Mapping[str, Any]],
@@ -323,114 +303,7 @@ def write_timeline(path: Path, records: Sequence[Mapping[str, Any]],
             channel.log(json.dumps(rec, allow_nan=False).encode(), log_time=step * _NS)
         writer.close()
 
-    return _replace_atomically(path, write)
-
-
-class TimelineWriter:
-    """The training timeline: ``write_step`` once per selection step; the file is whole after every call.
-
-    Resuming: pass ``append_from`` (usually the same path) to carry over an earlier timeline; records at or
-    after the first step written by this writer are dropped, since the resumed run redoes them.
-    """
-
-    def __init__(self, path: Path, metadata: Mapping[str, str] | None = None,
-                 append_from: Path | None = None) -> None:
-        self.path = Path(path)
-        self.metadata = dict(metadata or {})
-        self.records: list[dict[str, Any]] = []
-        """Every record in the file, in step order."""
-        if append_from is not None and Path(append_from).exists():
-            self.records = [m for _, m in read_mcap(append_from).get(SELECTION_TOPIC, [])]
-        self._closed = False
-
-    def write_step(self, step: int, env_steps: int, record: Mapping[str, Any]) -> None:
-        """Add one selection step (record: allocation, per-arm estimates, pulls, selector state) and rewrite."""
-        if self._closed:
-            raise RuntimeError("TimelineWriter is closed")
-        self.records = [r for r in self.records if r["step"] < step]
-        self.records.append({"step": int(step), "env_steps": int(env_steps), **record})
-        write_timeline(self.path, self.records, self.metadata)
-
-    def close(self) -> None:
-        """Nothing is pending (every step rewrote the file); later writes are refused."""
-        self._closed = True
-
-
-# ------------------------------------------------------------------------------------------------ reading
-
-
-class _JsonDecoder(DecoderFactory):
-    def decoder_for(self, message_encoding: str, schema: Schema | None) -> Callable[[bytes], Any] | None:
-        return json.loads if message_encoding == "json" else None
-
-
-class _ProtobufDecoder(DecoderFactory):
-    """Decodes foxglove-sdk's protobuf messages with the FileDescriptorSet stored in each schema."""
-
-    def __init__(self) -> None:
-        self._cache: dict[int, Callable[[bytes], Any]] = {}
-
-    def decoder_for(self, message_encoding: str, schema: Schema | None) -> Callable[[bytes], Any] | None:
-        if message_encoding != "protobuf" or schema is None or schema.encoding != "protobuf":
-            return None
-        if schema.id not in self._cache:
-            from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-
-            fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
-            pool = descriptor_pool.DescriptorPool()
-            for fd in fds.file:
-                pool.Add(fd)
-            cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
-            self._cache[schema.id] = cls.FromString
-        return self._cache[schema.id]
-
-
-def read_mcap(path: Path) -> dict[str, list[tuple[int, Any]]]:
-    """{topic: [(log_time_ns, message)]} in log-time order; JSON as dicts, Foxglove schemas as protobuf."""
-    out: dict[str, list[tuple[int, Any]]] = {}
-    with open(path, "rb") as f:
-        reader = make_reader(f, decoder_factories=[_JsonDecoder(), _ProtobufDecoder()])
-        for _, channel, message, decoded in reader.iter_decoded_messages():
-            out.setdefault(channel.topic, []).append((message.log_time, decoded))
-    return out
-
-
-def read_metadata(path: Path) -> dict[str, dict[str, str]]:
-    """{record name: metadata} of an MCAP file."""
-    with open(path, "rb") as f:
-        return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
-
-
-def validate_mcap(path: Path) -> dict[str, int]:
-    """Check an MCAP file's structure and return {topic: message count}; raise ValueError if broken.
-
-    Checked: every record parses, chunk and data-section CRCs, the footer closes the file, the summary
-    section exists with its CRC, and its statistics agree with the messages actually stored.
-    """
-    data = Path(path).read_bytes()
-    footer, counted, channels = None, {}, {}
-    try:
-        for record in StreamReader(io.BytesIO(data), validate_crcs=True).records:
-            footer = record if isinstance(record, Footer) else footer
-            if type(record).__name__ == "Channel":
-                channels[record.id] = record.topic
-            elif type(record).__name__ == "Message":
-                counted[record.channel_id] = counted.get(record.channel_id, 0) + 1
-    except Exception as e:  # any parse error means a broken file
-        raise ValueError(f"{path}: unreadable MCAP: {e!r}") from e
-    if footer is None or footer.summary_start == 0:
-        raise ValueError(f"{path}: no footer or no summary section")
-    # Summary CRC: from the summary start through the footer's summary_offset_start field.
-    if footer.summary_crc != 0 and zlib.crc32(data[footer.summary_start:len(data) - 8 - 4]) != footer.summary_crc:
-        raise ValueError(f"{path}: summary CRC mismatch")
-    with open(path, "rb") as f:
-        summary = make_reader(f).get_summary()
-    if summary is None or summary.statistics is None:
-        raise ValueError(f"{path}: summary without statistics")
-    if summary.statistics.message_count != sum(counted.values()):
-        raise ValueError(f"{path}: statistics say {summary.statistics.message_count} messages, "
-                         f"file holds {sum(counted.values())}")
-    return {channels[c]: k for c, k in counted.items()}
+    return atomic_write(path, write)
 
 
 # ------------------------------------------------------------------------------------------------- layout

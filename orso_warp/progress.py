@@ -40,8 +40,9 @@ class RunProgress:
         for col in ("arm", "candidate", "estimate", "last", "pulls", "slots", "env steps", "status"):
             t.add_column(col)
         sel = row["selector"] if row else {}
-        for k, a in enumerate(self.run.arms):
-            est = sel.get("mean", [None] * len(self.run.arms))[k]
+        arms = self.run.arms.stats
+        for k, a in enumerate(arms):
+            est = sel.get("mean", [None] * len(arms))[k]
             slots = row["slots"][k] if row else 0
             status = "quarantined" if a.quarantined else ("training" if slots else "")
             t.add_row(str(k), a.name, _fmt(est if est != 1e5 else None), _fmt(a.last_utility), str(a.pulls),

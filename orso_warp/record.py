@@ -182,7 +182,7 @@ def record_run_dir(run_dir: str | Path, arm: str | int = "best", episodes: int =
             if summary is not None:
                 round_index = int(summary.get("round", 0))
             elif rd.state.is_file():
-                round_index = int(torch.load(rd.state, weights_only=False).get("round", 0))
+                round_index = int(torch.load(rd.state, weights_only=False)["rounds"]["round"])
             else:
                 round_index = 0
         best_ck = None

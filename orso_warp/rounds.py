@@ -37,14 +37,18 @@ params, ``role`` = scratch | around_best and ``parent``). Arm checkpoints of rou
 from __future__ import annotations
 
 import json
+import logging
 import math
 import shutil
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from orso_warp.generate import Candidate, write_candidate_set
-from orso_warp.run_dir import RunDir, atomic_write_json
+from orso_warp.run_dir import RunDir, atomic_torch_save, atomic_write_json, json_safe
+
+log = logging.getLogger(__name__)
 
 # -- folders ------------------------------------------------------------------------------------------
 
@@ -249,8 +253,154 @@ def write_round(folder: Path, new: NewSet, num_arms: int, parent: dict | None) -
     })
 
 
+# -- the run's rounds ------------------------------------------------------------------------------------
+
+
+class Rounds:
+    """The run's candidate sets over time: when a new one is due, generating it, and the best so far.
+
+    Methods take the run (``orso.Orso``) for what they read: config, task, run folder, arms, selector,
+    history, and the bank (to save the best arm's checkpoint before its arm is replaced).
+    """
+
+    def __init__(self, start_round: int = 0):
+        self.round = start_round
+        """Index of the current candidate set (0: the set the run started with)."""
+        self.generation_attempts = start_round
+        """New sets tried so far, failed ones included (at most rounds - 1)."""
+        self.prev_best: dict | None = None
+        """Best arm of the earlier rounds (see ``best_overall``); None in round 0."""
+        self.events: list[dict] = []
+        """One entry per generation attempt: trigger, outcome, new candidates or the error."""
+        self.pending_events: list[dict] = []
+        """Attempts made since the last history row (the next row carries them)."""
+
+    def due(self, run) -> str | None:
+        """Why a new candidate set should start now, or None (no generator, no rounds or budget left)."""
+        cfg = run.cfg
+        if cfg.generator == "none" or self.generation_attempts >= cfg.rounds - 1:
+            return None
+        if run.total_env_steps >= run.budget_env_steps:
+            return None
+        best_utilities = self.prev_best["utilities"] if self.prev_best else None
+        return round_trigger(run.arms.stats, cfg.n_iters, best_utilities, every_arm=cfg.selector == "naive")
+
+    def new_set(self, run, reason: str) -> list | None:
+        """Generate round r + 1's candidates; None (and the current set stays) when generation fails.
+
+        Every attempt uses one of the rounds - 1 regenerations and is recorded in ``events``, so a
+        resumed run neither repeats it nor loses it.
+        """
+        from orso_warp.arm_set import pad
+        from orso_warp.candidates import CandidateError, candidate_from_code
+
+        r = self.round + 1
+        self.generation_attempts += 1
+        best = self.best_overall(run)
+        event = {"round": r, "step": run.step_index, "env_steps": run.total_env_steps, "trigger": reason,
+                 "generator": run.cfg.generator,
+                 "best": {"name": best["name"], "round": best["round"], "estimate": best["estimate"]}}
+        log.info("round %d: trigger %s at step %d; generating %d %s candidates (best so far: %s, round %d)",
+                 r, reason, run.step_index, run.K, run.cfg.generator, best["name"], best["round"])
+        t0 = time.perf_counter()
+        try:
+            new = self._generate(run, r, best)
+            if not new.candidates:
+                lines = "; ".join(f"{n}: {why}" for n, why in new.rejected.items()) or "no samples"
+                raise CandidateError(f"no valid candidate among {len(new.codes)} generated ({lines})")
+        except Exception as e:  # an LLM outage or a bad set must not end a long run: keep the current set
+            event |= {"status": "failed", "error": f"{type(e).__name__}: {e}", "seconds": time.perf_counter() - t0}
+            log.error("round %d: candidate generation failed (%s: %s); continuing with the current set "
+                      "(round %d)", r, type(e).__name__, e, self.round)
+            self._record(event)
+            return None
+        if best["round"] == self.round:  # the best so far is an arm that is about to be replaced
+            self.save_best(run, best)
+        self.prev_best = best
+        folder = candidates_dir(run.rd, r)
+        write_round(folder, new, run.K, best)
+        valid = [candidate_from_code(c.code, c.name, str(folder / f"{c.name}.py")) for c in new.candidates]
+        event |= {"status": "ok", "seconds": time.perf_counter() - t0,
+                  "candidates": [c.name for c in new.candidates],
+                  "roles": {c.name: new.roles.get(c.name) for c in new.candidates},
+                  "rejected": new.rejected, "note": new.note}
+        log.info("round %d: %d candidates (%s), %d rejected", r, len(new.candidates),
+                 ", ".join(c.name for c in new.candidates), len(new.rejected))
+        self.round = r
+        self._record(event)
+        return pad(valid, run.K)
+
+    def _record(self, event: dict) -> None:
+        self.events.append(event)
+        self.pending_events.append(event)
+
+    def _generate(self, run, r: int, best: dict) -> NewSet:
+        from orso_warp.candidates import validator_for
+
+        cfg = run.cfg
+        validate = validator_for(run.task, run.rd.path / "validation", num_envs=cfg.validation_envs,
+                                 steps=cfg.validation_steps)
+        if cfg.generator == "parametric":
+            parent = None
+            if best.get("params"):
+                parent = Candidate(best["name"], best["code"], dict(best["params"]), "parametric")
+            offset = r * 10 ** max(2, len(str(run.K - 1)))  # unique names across rounds: cartpole_p100, ...
+            return build_parametric_set(run.task, run.K, cfg.seed + 1000 * r, parent, validate, offset)
+        from orso_warp.generate.llm import LLMGenerator
+
+        gen = LLMGenerator(run.task, cfg.llm, run.rd.path / "llm_log", validate)
+        return build_llm_set(gen, run.K, best["code"], feedback_for(best, run.log.history))
+
+    def current_best(self, run) -> dict:
+        """The current set's best arm (the selector's, see ``Orso.best_arm``) as a best-so-far record."""
+        k = run.best_arm()
+        st = run.arms.stats[k]
+        sel = run.selector.state()
+        mean = float(sel["mean"][k]) if sel["count"][k] > 0 else -math.inf
+        curve = [v for _, v in st.curve]
+        entry = manifest_entry(candidates_dir(run.rd, self.round), st.name)
+        params = dict(entry["params"]) if entry and entry.get("origin") == "parametric" and entry.get("params") else None
+        return {
+            "round": self.round, "arm": k, "name": st.name, "code": run.arms.candidates[k].code,
+            "estimate": mean if math.isfinite(mean) else -math.inf,
+            "last_utility": st.last_utility, "score_max": max(curve) if curve else None,
+            "utilities": list(st.utilities), "curve": curve, "params": params,
+            "env_steps": st.env_steps, "checkpoint": None,
+        }  # fmt: skip
+
+    def best_overall(self, run) -> dict:
+        """Best arm over every round so far: the current set's best unless an earlier round's best
+        has a higher selector estimate (ties keep the earlier one)."""
+        cur = self.current_best(run)
+        if self.prev_best is None or cur["estimate"] > self.prev_best["estimate"]:
+            return cur
+        return self.prev_best
+
+    def save_best(self, run, best: dict) -> None:
+        """Copy a live arm's checkpoint and code to RUN_DIR/best/ (the record then points there)."""
+        folder = best_dir(run.rd)
+        folder.mkdir(exist_ok=True)
+        tag = f"round{best['round']}_{best['arm']}_{best['name']}"
+        atomic_torch_save(folder / f"{tag}.pt", run.arm_checkpoint(best["arm"]))
+        (folder / f"{tag}.py").write_text(best["code"])
+        best["checkpoint"] = f"best/{tag}.pt"
+        info = {k: v for k, v in best.items() if k not in ("utilities", "curve")}
+        atomic_write_json(folder / "best.json", json_safe(info))
+
+    def state_dict(self) -> dict:
+        return {"round": self.round, "generation_attempts": self.generation_attempts, "prev_best": self.prev_best,
+                "round_events": self.events, "pending_events": self.pending_events}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.round = state["round"]
+        self.generation_attempts = state["generation_attempts"]
+        self.prev_best = state["prev_best"]
+        self.events = list(state["round_events"])
+        self.pending_events = list(state["pending_events"])
+
+
 __all__ = [
-    "NewSet", "arm_checkpoint", "best_dir", "build_llm_set", "build_parametric_set", "candidates_dir",
+    "NewSet", "Rounds", "arm_checkpoint", "best_dir", "build_llm_set", "build_parametric_set", "candidates_dir",
     "component_stats", "feedback_for", "manifest_entry", "regret", "regret_trigger", "round_trigger",
     "write_round",
 ]

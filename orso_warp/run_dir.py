@@ -17,29 +17,40 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import torch
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
+def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
+    """Run ``write(tmp)`` on a temporary file beside ``path``, fsync it, then rename it onto ``path``:
+    readers only ever see whole files, and the previous file stays intact until the new one is complete.
+    On any failure the temporary file is removed."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        write(tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
 
 
-def atomic_write_json(path: Path, obj: Any) -> None:
-    atomic_write_bytes(path, json.dumps(obj, indent=2, default=_json_default).encode())
+def atomic_write_json(path: Path, obj: Any) -> Path:
+    """``obj`` as indented JSON (non-finite floats as null, see ``json_safe``), written atomically."""
+    data = json.dumps(json_safe(obj), indent=2, default=_json_default).encode()
+    return atomic_write(path, lambda tmp: tmp.write_bytes(data))
 
 
-def atomic_torch_save(path: Path, obj: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+def atomic_torch_save(path: Path, obj: Any) -> Path:
+    """``torch.save(obj)``, written atomically."""
+    return atomic_write(path, lambda tmp: torch.save(obj, tmp))
 
 
 def _json_default(o: Any) -> Any:
@@ -108,7 +119,8 @@ class RunDir:
     def truncate_history(self, num_steps: int) -> list[dict]:
         """Keep the rows of the first ``num_steps`` selection steps (those the checkpoint covers)."""
         rows = [r for r in self.read_history() if r["step"] < num_steps]
-        atomic_write_bytes(self.history, "".join(json.dumps(r) + "\n" for r in rows).encode())
+        data = "".join(json.dumps(r) + "\n" for r in rows).encode()
+        atomic_write(self.history, lambda tmp: tmp.write_bytes(data))
         return rows
 
     def arm_checkpoint(self, arm: int, name: str) -> Path:

@@ -13,14 +13,38 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import Any, Literal, Protocol
 
 import torch
 
-from orso_warp.sim import PhysicsOptions
+from orso_warp.sim import BatchedSim, PhysicsOptions
 
-if TYPE_CHECKING:
-    from orso_warp.env import OrsoEnv
+
+class TaskEnv(Protocol):
+    """What a task's functions may read and write of the env (``OrsoEnv`` is one). Per-world tensors
+    are (num_envs, ...) on ``device``; write them in place (captured CUDA graphs hold their addresses)."""
+
+    num_envs: int
+    device: torch.device
+    sim: BatchedSim
+    """The batched simulator: torch views ``qpos`` (N, nq), ``qvel`` (N, nv), ``ctrl``, ``xpos``, ``xquat``, ..."""
+    buffers: dict[str, torch.Tensor]
+    """The task's own per-world buffers (what ``Task.setup`` returned); saved and restored with the sim."""
+    actions: torch.Tensor
+    """(N, num_actions) this step's actions, clamped to [-1, 1] (before ``action_scale``)."""
+    last_terminated: torch.Tensor
+    """(N,) bool, the worlds whose episode failed this step."""
+    dt: float
+    """The control step, s (frame_skip x the MJCF timestep)."""
+    dt_tensor: torch.Tensor
+    """``dt`` as a 0-dim device tensor (for reward states: no host-to-device copy per step)."""
+
+    def rand(self, *shape: int) -> torch.Tensor:
+        """Uniform [0, 1) noise from the env's own seeded generator."""
+
+    def launch_kernel(self, kernel: Any, *args: Any) -> None:
+        """One Warp kernel over the worlds; torch tensors go in as zero-copy Warp arrays."""
+
 
 RewardFn = Callable[[dict[str, torch.Tensor]], tuple[torch.Tensor, dict[str, torch.Tensor]]]
 """A reward candidate: reward state -> (reward (n,), {component: (n,)})."""
@@ -44,22 +68,22 @@ class Task:
     """Control steps before a time-out."""
     action_scale: float | list[float]
     """ctrl = clip(action, -1, 1) * action_scale (per actuator when a list)."""
-    setup: Callable[[OrsoEnv], dict[str, torch.Tensor]]
+    setup: Callable[[TaskEnv], dict[str, torch.Tensor]]
     """Allocates the task's persistent per-world buffers (saved/restored with the sim state)."""
-    reset: Callable[[OrsoEnv, torch.Tensor], None]
+    reset: Callable[[TaskEnv, torch.Tensor], None]
     """Writes qpos/qvel (and task buffers) of the worlds in the (N,) bool mask after a MuJoCo reset."""
-    post_physics: Callable[[OrsoEnv], None]
+    post_physics: Callable[[TaskEnv], None]
     """Updates task buffers from the new physics state, before termination/reward/metric are read."""
-    observations: Callable[[OrsoEnv], torch.Tensor]
+    observations: Callable[[TaskEnv], torch.Tensor]
     """(N, num_obs) float32 policy observations."""
-    terminated: Callable[[OrsoEnv], torch.Tensor]
+    terminated: Callable[[TaskEnv], torch.Tensor]
     """(N,) bool: the episode failed (no bootstrapping), e.g. the robot fell."""
-    task_metric: Callable[[OrsoEnv], torch.Tensor]
+    task_metric: Callable[[TaskEnv], torch.Tensor]
     """(N,) per-step contribution to the task metric; reduced over the episode by ``metric_reduction``."""
     metric_reduction: Literal["mean", "sum"]
     metric_doc: str
     """What the episode metric means and its unit, e.g. "mean forward speed toward the target, m/s"."""
-    reward_state: Callable[[OrsoEnv], dict[str, torch.Tensor]]
+    reward_state: Callable[[TaskEnv], dict[str, torch.Tensor]]
     """Named tensors a reward may read. Per-world tensors have leading dim N; others are constants."""
     reward_state_doc: dict[str, str]
     """One line per reward-state name: shape and meaning. Shown to reward authors and LLMs."""

@@ -13,17 +13,15 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
 from orso_warp.mcap_log import (
-    TimelineWriter,
     foxglove_layout,
-    read_mcap,
-    read_metadata,
     scene_update_from_model,
-    validate_mcap,
     write_episode,
     write_timeline,
 )
+from orso_warp.mcap_read import read_mcap, validate_mcap
 
 ROOT = Path(__file__).resolve().parents[1]
 ANT_XML = ROOT / "envs" / "ant" / "ant.xml"
@@ -206,17 +204,22 @@ def selection_record(k: int) -> dict:
             "selector": {"name": "d3rb", "d_hat": [1.0, 2.0, 3.0], "balancing_potential": [k, k, k]}}
 
 
+def read_metadata(path: Path) -> dict[str, dict[str, str]]:
+    """{record name: metadata} of an MCAP file."""
+    with open(path, "rb") as f:
+        return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+
+
 def test_timeline_rewrites_and_resumes(tmp_path):
     path = tmp_path / "timeline.mcap"
-    tl = TimelineWriter(path, metadata={"task": "ant", "selector": "d3rb"})
-    for k in range(5):
-        tl.write_step(k, env_steps=4096 * (k + 1), record=selection_record(k))
+    meta = {"task": "ant", "selector": "d3rb"}
+    records = []
+    for k in range(5):  # the run logger rewrites the whole file from its history after every step
+        records.append({"step": k, "env_steps": 4096 * (k + 1), **selection_record(k)})
+        write_timeline(path, records, meta)
         assert validate_mcap(path) == {"/selection": k + 1}
-    tl.close()
-    # a run resumed from the checkpoint of step 3 redoes steps 3 and 4
-    tl = TimelineWriter(path, metadata={"task": "ant", "selector": "d3rb"}, append_from=path)
-    tl.write_step(3, env_steps=999, record=selection_record(30))
-    tl.close()
+    # a run resumed from the checkpoint of step 3 keeps rows 0-2 and redoes step 3
+    write_timeline(path, records[:3] + [{"step": 3, "env_steps": 999, **selection_record(30)}], meta)
     msgs = read_mcap(path)["/selection"]
     assert [t for t, _ in msgs] == [0, 1_000_000_000, 2_000_000_000, 3_000_000_000]
     assert [m["step"] for _, m in msgs] == [0, 1, 2, 3]
@@ -230,15 +233,14 @@ def test_timeline_rewrites_and_resumes(tmp_path):
 CHILD = """
 import sys, numpy as np, mujoco
 from pathlib import Path
-from orso_warp.mcap_log import TimelineWriter, write_episode
+from orso_warp.mcap_log import write_episode, write_timeline
 out = Path(sys.argv[1])
 mjm = mujoco.MjModel.from_xml_path(sys.argv[2])
 n = 3000
 rng = np.random.default_rng(0)
 xpos, xquat = rng.normal(size=(n, mjm.nbody, 3)), rng.normal(size=(n, mjm.nbody, 4))
-tl = TimelineWriter(out / "timeline.mcap")
 for i in range(1000):
-    tl.write_step(i, env_steps=100 * i, record={"pulls": [i]})
+    write_timeline(out / "timeline.mcap", [{"step": j, "env_steps": 100 * j, "pulls": [j]} for j in range(i + 1)])
     print(f"start {i}", flush=True)
     write_episode(out / f"ep{i}.mcap", mjm, np.arange(n) * 0.01, xpos, xquat, {"/reward": {"total": np.ones(n)}})
 """

@@ -15,7 +15,7 @@ import torch
 
 from orso_warp.arms import PPOConfig
 from orso_warp.candidates import CandidateError
-from orso_warp.mcap_log import read_mcap, validate_mcap
+from orso_warp.mcap_read import read_mcap, validate_mcap
 from orso_warp.orso import Orso, OrsoConfig
 
 FIXTURES = Path(__file__).parent / "fixtures"

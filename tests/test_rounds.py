@@ -18,6 +18,7 @@ import torch
 from chat_server import ChatServer, Reply
 
 from orso_warp import rounds
+from orso_warp.arm_set import pad
 from orso_warp.arms import PPOConfig, StockArmBank
 from orso_warp.batched_bank import BatchedArmBank
 from orso_warp.env import make_env
@@ -62,9 +63,9 @@ def parametric_set(tmp_path_factory) -> Path:
 class Spy(Orso):
     """Captures every arm's checkpoint right before and right after the new set replaces the arms."""
 
-    def _install_set(self, r, cands):
+    def install_set(self, cands):
         self.before = [copy.deepcopy(self.bank.arm_state_dict(k)) for k in range(self.K)]
-        super()._install_set(r, cands)
+        super().install_set(cands)
         self.after = [copy.deepcopy(self.bank.arm_state_dict(k)) for k in range(self.K)]
 
 
@@ -127,7 +128,7 @@ def test_parametric_rounds(full_run, parametric_set):
         assert int(b["actor_state_dict"]["obs_normalizer.count"]) > 0
         assert int(a["actor_state_dict"]["obs_normalizer.count"]) == 0
         assert a["learning_rate"] == run.cfg.ppo.learning_rate
-    assert all(a.pulls > 0 for a in run.arms)  # the fresh selector tried every new arm
+    assert all(a.pulls > 0 for a in run.arms.stats)  # the fresh selector tried every new arm
 
     # the summary's best is the best over both rounds (selector estimate at the end of each round)
     k1, est1 = round_best(rows, 1)
@@ -145,12 +146,12 @@ def test_parametric_rounds(full_run, parametric_set):
     from orso_warp.record import record_checkpoint
 
     state = torch.load(rd.state, weights_only=False)
-    prev = state["prev_best"]
+    prev = state["rounds"]["prev_best"]
     assert prev["round"] == 0 and (rd.path / prev["checkpoint"]).is_file()
     (path,) = record_checkpoint(rd, prev, 1, device="cpu")
     assert path.is_file() and path.name.startswith(f"arm{prev['arm']}_")
     # the timeline has every step of both rounds
-    from orso_warp.mcap_log import read_mcap
+    from orso_warp.mcap_read import read_mcap
 
     timeline = read_mcap(rd.timeline)["/selection"]
     assert [m["round"] for _, m in timeline] == [r["round"] for r in rows]
@@ -302,7 +303,7 @@ def test_llm_round_from_the_server(tmp_path, shipped_pair):
     assert len(server.requests[0].body["messages"]) == 2
     improve = server.requests[1].body["messages"]
     assert [m["role"] for m in improve] == ["system", "user", "user"]
-    best = run.prev_best
+    best = run.rounds.prev_best
     assert best["round"] == 0 and best["name"] in ("human", "upright_exp")
     assert best["code"].strip() in improve[2]["content"]
     feedback = rounds.feedback_for(best, [r for r in rows if r["round"] == 0])
@@ -313,7 +314,7 @@ def test_llm_round_from_the_server(tmp_path, shipped_pair):
 
 
 def test_llm_outage_keeps_the_current_set(tmp_path, shipped_pair, caplog):
-    caplog.set_level(logging.ERROR, logger="orso_warp.orso")
+    caplog.set_level(logging.ERROR, logger="orso_warp.rounds")
     with ChatServer([Reply(status=500) for _ in range(20)]) as server:
         cfg = llm_cfg(tmp_path, "down", shipped_pair, server)
         run = Orso(cfg)
@@ -332,11 +333,12 @@ def test_llm_outage_keeps_the_current_set(tmp_path, shipped_pair, caplog):
     assert len(server.requests) == 2  # one request and its one retry; no second attempt (rounds = 2)
 
     # A new set with fewer valid candidates than arms: the extra arm holds a placeholder and is retired.
-    run._install_set(1, run._pad(run.candidates[:1], run.K))
-    assert run.candidates[1].name == "unused1" and "no valid candidate" in run.arms[1].quarantined
+    run.rounds.round = 1
+    run.install_set(pad(run.candidates[:1], run.K))
+    assert run.candidates[1].name == "unused1" and "no valid candidate" in run.arms.stats[1].quarantined
     for _ in range(2):
-        assert run._selection_step()["allocation"] == [1, 0]
-    run._checkpoint()
+        assert run.selection_step()["allocation"] == [1, 0]
+    run.save()
     assert [p.name for p in (run.rd.arms / "round1").glob("*.pt")] == [f"0_{run.candidates[0].name}.pt"]
 
 
@@ -355,13 +357,13 @@ class Interrupted(Orso):
     die_in_generation = False
     die_after_step: int | None = None
 
-    def _generate_set(self, r, best):
+    def _new_round(self, reason):
         if Interrupted.die_in_generation:
             raise KeyboardInterrupt("killed while generating")  # not an Exception: not a 'failed generation'
-        return super()._generate_set(r, best)
+        return super()._new_round(reason)
 
-    def _checkpoint(self):
-        super()._checkpoint()
+    def save(self):
+        super().save()
         if Interrupted.die_after_step is not None and self.step_index == Interrupted.die_after_step:
             raise Killed(f"killed after step {self.step_index}")
 
@@ -382,7 +384,7 @@ def test_resume_across_a_round_boundary(tmp_path, full_run, parametric_set):
         Interrupted.resume(cfg.run_dir).run()  # round 1 started, then killed two steps in
     before = history(cfg.run_dir)
     assert len(before) == switch + 2 and [r["round"] for r in before][switch - 1:] == [0, 1, 1]
-    assert torch.load(RunDir(cfg.run_dir).state, weights_only=False)["round"] == 1
+    assert torch.load(RunDir(cfg.run_dir).state, weights_only=False)["rounds"]["round"] == 1
 
     Interrupted.die_after_step = None
     run = Orso.resume(cfg.run_dir)

@@ -1,0 +1,118 @@
+"""Every knob of an ORSO run, with the paper's defaults (budget B x n_iters, N = n_iters // 100).
+
+``OrsoConfig`` is what ``orso-warp train`` parses its flags from (tyro) and what a run folder's
+``config.json`` holds; ``--resume`` rebuilds the run from it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Literal
+
+from orso_warp.arms import PPOConfig
+from orso_warp.generate.llm import LLMConfig
+
+
+@dataclass
+class OrsoConfig:
+    """One ORSO run. Budget and step sizes follow the paper (../shared/research/orso.md)."""
+
+    task: str = "humanoid"
+    """Task name (envs/<name>/task.py) or a path to a task file."""
+    candidates: str | None = None
+    """Folder of reward candidates (*.py). Default: the task's shipped set, rewards/<task>/."""
+    baseline: Literal["none", "human", "metric"] = "none"
+    """Train one arm on the human reward or on the task metric alone ("no design") instead."""
+    selector: str = "d3rb"
+    """d3rb, ed2rb, exp3, ucb, etc, eps_greedy, round_robin or naive (Eureka-style)."""
+    selector_args: dict[str, float] = field(default_factory=dict)
+    """Selector constants, e.g. {"c": 2.0}; see selectors.py for each one's defaults."""
+    mode: Literal["single", "split"] = "single"
+    """single: all slots to the chosen arm (the paper). split: slot blocks to several arms per step."""
+    num_blocks: int = 8
+    """split mode: the batch is cut into this many equal blocks of slots."""
+    num_envs: int = 4096
+    device: str | None = None
+    """cpu, cuda, cuda:N; None picks CUDA when present."""
+    budget: float = 5.0
+    """B: total PPO iterations = B x n_iters, summed over all arms (counted in env steps)."""
+    n_iters: int = 1000
+    """PPO iterations of one full training of one policy."""
+    iters_per_step: int | None = None
+    """N, PPO iterations per selection step. Default max(1, n_iters // 100)."""
+    utility_gamma: float = 0.9
+    """g in wacs = sum_j cs_j g^(L-1-j) / sum_j g^(L-1-j): recent iterations of a step weigh more."""
+    metric_window: int = 32
+    """cs_j = mean task metric of an arm's most recent episodes (at least this many, whole iterations)."""
+    bank: Literal["stock", "batched"] = "stock"
+    """stock: one rsl-rl PPO per arm (reference). batched: the stacked bank (batched_bank.py)."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    seed: int = 0
+    run_dir: str | None = None
+    """Run folder. Default runs/<task>-<selector>-<mode>-<time>."""
+    validation_envs: int = 16
+    validation_steps: int = 50
+    record_episodes: int = 1
+    """Episodes of the best arm recorded to MCAP when the run ends (0: none)."""
+    human_run: str | None = None
+    """Run folder of a --baseline human run: gives the human-normalised score in the summary."""
+    sparse_run: str | None = None
+    """Run folder of a --baseline metric run (the 'sparse' score of the normalisation)."""
+    progress: bool = True
+    generator: Literal["none", "parametric", "llm"] = "none"
+    """Iterative improvement: how new candidate sets are made within the run (none: keep the first set)."""
+    rounds: int = 1
+    """Most candidate sets per run (the first set included): rounds - 1 regenerations at most."""
+    llm: LLMConfig = field(default_factory=LLMConfig)
+    """--generator llm: the OpenAI-compatible endpoint (OpenAI, vLLM, Ollama, ...) and its sampling/retry settings."""
+
+    def validate(self) -> None:
+        def bad(msg: str):
+            raise ValueError(f"bad config: {msg}")
+
+        if self.num_envs < 1:
+            bad(f"num_envs must be >= 1, got {self.num_envs}")
+        if self.budget <= 0 or not math.isfinite(self.budget):
+            bad(f"budget must be a positive number, got {self.budget}")
+        if self.n_iters < 1:
+            bad(f"n_iters must be >= 1, got {self.n_iters}")
+        if self.iters_per_step is not None and self.iters_per_step < 1:
+            bad(f"iters_per_step must be >= 1, got {self.iters_per_step}")
+        if self.mode not in ("single", "split"):
+            bad(f"mode must be 'single' or 'split', got {self.mode!r}")
+        if self.mode == "split" and (self.num_blocks < 1 or self.num_envs % self.num_blocks):
+            bad(f"num_envs ({self.num_envs}) must be a multiple of num_blocks ({self.num_blocks})")
+        if not 0.0 <= self.utility_gamma <= 1.0:
+            bad(f"utility_gamma must be in [0, 1], got {self.utility_gamma}")
+        if self.bank not in ("stock", "batched"):
+            bad(f"bank must be 'stock' or 'batched', got {self.bank!r}")
+        if self.ppo.num_steps_per_env < 1 or self.ppo.num_mini_batches < 1:
+            bad("ppo.num_steps_per_env and ppo.num_mini_batches must be >= 1")
+        if self.generator not in ("none", "parametric", "llm"):
+            bad(f"generator must be 'none', 'parametric' or 'llm', got {self.generator!r}")
+        if self.rounds < 1:
+            bad(f"rounds must be >= 1, got {self.rounds}")
+        if self.rounds > 1 and self.generator == "none":
+            bad("rounds > 1 needs --generator parametric or llm (new candidate sets must come from somewhere)")
+        if self.generator != "none" and self.baseline != "none":
+            bad(f"--generator {self.generator} makes new candidate sets; it cannot run with --baseline {self.baseline}")
+
+    @property
+    def steps_per_selection(self) -> int:
+        return self.iters_per_step or max(1, self.n_iters // 100)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict) -> OrsoConfig:
+        d = dict(d)
+        ppo = d.pop("ppo", {})
+        if "hidden_dims" in ppo:
+            ppo["hidden_dims"] = tuple(ppo["hidden_dims"])
+        llm = d.pop("llm", {})
+        return OrsoConfig(**d, ppo=PPOConfig(**ppo), llm=LLMConfig(**llm))
+
+
+__all__ = ["LLMConfig", "OrsoConfig", "PPOConfig"]

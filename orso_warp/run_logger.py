@@ -1,0 +1,90 @@
+"""What a run shows while it runs and when it ends: history, TensorBoard, timeline, plot and summary.
+
+``history.jsonl`` gets one row per selection step (appended and fsynced, so a kill loses at most the
+step in progress); TensorBoard one scalar per arm and iteration (task metric, losses, reward
+components); ``timeline.mcap`` the selection for Foxglove, rewritten after every step; ``plot.png`` and
+``summary.json`` at the end.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from orso_warp.run_dir import RunDir, atomic_write_json, json_safe
+
+
+class RunLogger:
+    """The run folder's logs; ``history`` is the list of rows written so far."""
+
+    def __init__(self, rd: RunDir, task_name: str, selector: str):
+        self.rd = rd
+        self.task_name = task_name
+        self.selector = selector
+        self.history: list[dict] = []
+        self._tb = None
+
+    def iteration(self, arm: int, name: str, env_steps: int, cs: float, losses: dict, comps: dict) -> None:
+        """TensorBoard scalars of one arm after one PPO iteration, at the run's env-step count."""
+        if self._tb is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._tb = SummaryWriter(str(self.rd.tb))
+        tag = f"arm{arm}_{name}"
+        self._tb.add_scalar(f"task_metric/{tag}", cs, env_steps)
+        for key, v in losses.items():
+            self._tb.add_scalar(f"loss/{tag}/{key}", v, env_steps)
+        for key, v in comps.items():
+            self._tb.add_scalar(f"reward/{tag}/{key}", v, env_steps)
+
+    def step(self, row: dict) -> None:
+        """A finished selection step: its history row, and the timeline redrawn."""
+        self.history.append(row)
+        self.rd.append_history(row)
+        self._write_timeline()
+
+    def resume(self, num_steps: int) -> None:
+        """Keep the rows of the first ``num_steps`` steps (those the checkpoint covers)."""
+        self.history = self.rd.truncate_history(num_steps)
+
+    def _write_timeline(self) -> None:
+        from orso_warp.mcap_log import write_timeline
+
+        records = [
+            {k: r[k] for k in ("step", "env_steps", "allocation", "slots", "utility", "selector")}
+            | {"round": r.get("round", 0)}
+            | {"estimates": r["selector"].get("mean"), "pulls": r["selector"].get("pulls")}
+            for r in self.history
+        ]
+        write_timeline(self.rd.timeline, json_safe(records), metadata={"task": self.task_name, "selector": self.selector})
+
+    def finish(self, summary: dict, arms: list) -> None:
+        """summary.json and plot.png."""
+        atomic_write_json(self.rd.summary, json_safe(summary))
+        from orso_warp.plots import plot_run
+
+        plot_run(self.rd, arms, self.history)
+        self.close()
+
+    def close(self) -> None:
+        if self._tb is not None:
+            self._tb.close()
+            self._tb = None
+
+
+def human_normalised(score: float, human_run: str | None, sparse_run: str | None) -> dict:
+    """(score - sparse) / |human - sparse| from the summaries of the two baseline runs."""
+    if not human_run or not sparse_run:
+        return {}
+    human = json.loads((Path(human_run) / "summary.json").read_text())["task_score"]
+    sparse = json.loads((Path(sparse_run) / "summary.json").read_text())["task_score"]
+    if human is None or sparse is None or human == sparse:
+        return {"human_score": human, "sparse_score": sparse, "human_normalised_score": None}
+    return {
+        "human_score": human,
+        "sparse_score": sparse,
+        "human_normalised_score": (score - sparse) / abs(human - sparse),
+    }
+
+
+__all__ = ["RunLogger", "human_normalised"]

@@ -1,0 +1,162 @@
+"""Rollout storage of K arms in slot layout, the block layout of the batched passes, GAE and minibatches.
+
+Buffers are (num_steps, num_envs, ...) in env-slot order, so an allocation change between selection
+steps rewrites only index buffers, never shapes (captured CUDA graphs stay valid). Slots and minibatch
+samples are laid out in fixed-size *blocks*, each belonging to one arm; the block counts are padded to
+a static maximum. Per arm, as rsl-rl 6.x's ``RolloutStorage`` and ``PPO.compute_returns``: GAE over
+the arm's slots, advantages normalised over the arm's whole rollout (std with Bessel correction), one
+permutation of all ``L = n*T`` samples reused by every epoch, minibatch i = positions
+``[i*L // nm, (i+1)*L // nm)`` of it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+
+class SlotRolloutStorage:
+    """Rollout buffers (``obs``, ``actions``, ``rewards``, ... (num_steps, num_envs, ...)) and block indices."""
+
+    def __init__(self, num_arms: int, num_envs: int, num_steps: int, obs_dim: dict[str, int], shared_obs: bool,
+                 num_actions: int, num_mini_batches: int, device: torch.device, blocks_per_arm: int = 4):
+        K, N, T, A, nm = num_arms, num_envs, num_steps, num_actions, num_mini_batches
+        self.num_arms, self.num_envs, self.num_steps, self.num_mini_batches = K, N, T, nm
+        self.device = dev = device
+        z = lambda *shape: torch.zeros(*shape, device=dev)  # noqa: E731
+        self.obs = {"actor": z(T, N, obs_dim["actor"])}
+        self.obs["critic"] = self.obs["actor"] if shared_obs else z(T, N, obs_dim["critic"])
+        self.actions, self.mu = z(T, N, A), z(T, N, A)
+        """Actions taken and the actor's mean at that step."""
+        self.rewards, self.dones, self.values, self.logp = z(T, N), z(T, N), z(T, N), z(T, N)
+        self.returns, self.advantages = z(T, N), z(T, N)
+        self.step = torch.zeros(1, dtype=torch.long, device=dev)
+        """The cursor (a device tensor: graph replays advance it)."""
+
+        # Block layout: static block counts, contents rewritten by set_allocation
+        bpa = max(1, blocks_per_arm)
+        self.rollout_block = max(1, math.ceil(N / (bpa * K)))
+        self.num_rollout_blocks = math.ceil(N / self.rollout_block) + K
+        mb_max = math.ceil(T * N / nm)  # the largest minibatch: one arm holding every slot
+        self.update_block = max(1, math.ceil(mb_max / (bpa * K)))
+        self.num_update_blocks = math.ceil(mb_max / self.update_block) + K
+        nbr, br, nbu, bu = self.num_rollout_blocks, self.rollout_block, self.num_update_blocks, self.update_block
+        li = dict(dtype=torch.long, device=dev)
+        self.r_arm = torch.zeros(nbr, **li)
+        """(rollout blocks,) arm of each block of slots."""
+        self.r_slot = torch.zeros(nbr, br, **li)
+        """(rollout blocks, rows) slot of each row."""
+        self.slot_pos = torch.zeros(N, **li)
+        """(num_envs,) flat (block, row) position of each slot."""
+        self.slot_arm = torch.full((N,), K, **li)
+        """(num_envs,) arm of each slot; num_arms for none."""
+        self.slot_arm_c = torch.zeros(N, **li)
+        self.owned = torch.zeros(N, device=dev)
+        """(num_envs,) 1.0 where an arm owns the slot."""
+        self.u_arm = torch.zeros(nbu, **li)
+        """(update blocks,) arm of each block of minibatch rows."""
+        self.u_pos = torch.zeros(nbu, bu, **li)
+        self.u_mask = torch.zeros(nbu, bu, device=dev)
+        self.arm_n = torch.zeros(K, **li)
+        """(num_arms,) slots of each arm."""
+        self.arm_start = torch.zeros(K, **li)
+        self.arm_mb_lo = torch.zeros(K, nm, **li)
+        """(num_arms, num_mini_batches) first permutation position of each minibatch of each arm."""
+        self.arm_mb_size = torch.zeros(K, nm, **li)
+        """(num_arms, num_mini_batches) rows of each minibatch of each arm (L // nm or L // nm + 1)."""
+        self.arm_used = torch.zeros(K, **li)
+        """(num_arms,) samples of each arm's rollout, L = n * T."""
+        self.arm_active = torch.zeros(K, dtype=torch.bool, device=dev)
+
+    def set_allocation(self, slices: list[slice | None]) -> None:
+        """Rewrite the index buffers for arm k owning ``slices[k]`` (host-side, then copied in place)."""
+        K, N, T, nm = self.num_arms, self.num_envs, self.num_steps, self.num_mini_batches
+        assert len(slices) == K
+        br, bu = self.rollout_block, self.update_block
+        r_arm = torch.zeros(self.num_rollout_blocks, dtype=torch.long)
+        r_slot = torch.zeros(self.num_rollout_blocks, br, dtype=torch.long)
+        slot_pos = torch.zeros(N, dtype=torch.long)
+        slot_arm = torch.full((N,), K, dtype=torch.long)
+        u_arm = torch.zeros(self.num_update_blocks, dtype=torch.long)
+        u_pos = torch.zeros(self.num_update_blocks, bu, dtype=torch.long)
+        u_mask = torch.zeros(self.num_update_blocks, bu)
+        arm_n, arm_start = torch.zeros(K, dtype=torch.long), torch.zeros(K, dtype=torch.long)
+        mb_lo, mb_size = torch.zeros(K, nm, dtype=torch.long), torch.zeros(K, nm, dtype=torch.long)
+        rb = ub = 0
+        for k, sl in enumerate(slices):
+            if sl is None:
+                continue
+            start, n = sl.start or 0, sl.stop - (sl.start or 0)
+            if n <= 0 or sl.stop > N or (sl.step or 1) != 1:
+                raise ValueError(f"arm {k}: bad slice {sl}")
+            if (slot_arm[start : sl.stop] != K).any():
+                raise ValueError(f"arm {k}: slice {sl} overlaps another arm")
+            L = n * T
+            if L < nm:
+                raise ValueError(f"arm {k}: {n} slots x {T} steps is fewer than {nm} minibatches")
+            bounds = torch.arange(nm + 1) * L // nm  # rsl-rl 6.x: minibatch i = [i*L // nm, (i+1)*L // nm)
+            mb_lo[k], mb_size[k] = bounds[:-1], bounds[1:] - bounds[:-1]
+            mbs = int(mb_size[k].max())
+            arm_n[k], arm_start[k] = n, start
+            slot_arm[start : sl.stop] = k
+            for j in range(math.ceil(n / br)):
+                rows = torch.arange(j * br, min(n, (j + 1) * br))
+                r_arm[rb] = k
+                r_slot[rb, : len(rows)] = start + rows
+                slot_pos[start + rows] = rb * br + torch.arange(len(rows))
+                rb += 1
+            for j in range(math.ceil(mbs / bu)):
+                rows = torch.arange(j * bu, min(mbs, (j + 1) * bu))
+                u_arm[ub] = k
+                u_pos[ub, : len(rows)] = rows
+                u_mask[ub, : len(rows)] = 1.0
+                ub += 1
+        assert rb <= self.num_rollout_blocks and ub <= self.num_update_blocks
+        for dst, src in (
+            (self.r_arm, r_arm), (self.r_slot, r_slot), (self.slot_pos, slot_pos), (self.slot_arm, slot_arm),
+            (self.slot_arm_c, slot_arm.clamp(max=K - 1)), (self.owned, (slot_arm < K).float()),
+            (self.u_arm, u_arm), (self.u_pos, u_pos), (self.u_mask, u_mask), (self.arm_n, arm_n),
+            (self.arm_start, arm_start), (self.arm_mb_lo, mb_lo), (self.arm_mb_size, mb_size),
+            (self.arm_used, arm_n * T), (self.arm_active, arm_n > 0),
+        ):  # fmt: skip
+            dst.copy_(src)
+
+    def arm_sum_slots(self, x: torch.Tensor) -> torch.Tensor:
+        """Per-arm sum (K, ...) of a per-slot tensor (N, ...)."""
+        out = torch.zeros(self.num_arms + 1, *x.shape[1:], dtype=x.dtype, device=self.device)
+        return out.index_add(0, self.slot_arm, x)[: self.num_arms]
+
+    def compute_returns(self, last_values: torch.Tensor, gamma: float, lam: float) -> None:
+        """GAE returns, then advantages normalised per arm over its whole rollout (like rsl-rl per learner)."""
+        T = self.num_steps
+        advantage = torch.zeros_like(last_values)
+        for step in reversed(range(T)):
+            next_values = last_values if step == T - 1 else self.values[step + 1]
+            next_is_not_terminal = 1.0 - self.dones[step]
+            delta = self.rewards[step] + next_is_not_terminal * gamma * next_values - self.values[step]
+            advantage = delta + next_is_not_terminal * gamma * lam * advantage
+            self.returns[step] = advantage + self.values[step]
+        adv = self.returns - self.values
+        cnt = (self.arm_n * T).to(adv.dtype)
+        mean = self.arm_sum_slots(adv.sum(0)) / cnt.clamp(min=1)
+        d = adv - torch.cat([mean, mean.new_zeros(1)])[self.slot_arm]
+        var = self.arm_sum_slots((d * d).sum(0)) / (cnt - 1).clamp(min=1)
+        std = torch.cat([var.sqrt(), var.new_ones(1)])[self.slot_arm]
+        self.advantages.copy_(d / (std + 1e-8))
+
+    def minibatch_index(self, perm: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Sample index into the flat (T*N) storage and row mask, both (nm, update blocks, rows), of every
+        minibatch; ``perm`` (num_arms, T*N): each arm's permutation of its first L_k positions."""
+        N, L = self.num_envs, self.num_steps * self.num_envs
+        arm = self.u_arm
+        n, start = self.arm_n[arm][:, None], self.arm_start[arm][:, None]
+        lo, size = self.arm_mb_lo[arm].t()[:, :, None], self.arm_mb_size[arm].t()[:, :, None]  # (nm, blocks, 1)
+        mask = self.u_mask.bool() & (self.u_pos < size)  # minibatch i of arm k: positions [lo_ki, lo_ki + size_ki)
+        q = torch.where(mask, lo + self.u_pos, 0)
+        loc = perm.view(-1)[arm[:, None] * L + q]
+        idx = (loc // n.clamp(min=1)) * N + start + loc % n.clamp(min=1)
+        return torch.where(mask, idx, 0), mask.float()
+
+
+__all__ = ["SlotRolloutStorage"]

@@ -1,0 +1,163 @@
+"""rsl-rl 6.x PPO's update for K arms at once: one stacked computation per minibatch over every arm.
+
+Per arm, as rsl-rl's ``PPO.update`` on its own learner: ``num_learning_epochs`` passes over
+``num_mini_batches`` minibatches; the adaptive learning rate from the arm's own mean KL of each
+minibatch; clipped surrogate and clipped value losses; actor and critic gradient norms clipped
+separately; Adam (torch.optim.Adam's single-tensor math) with per-arm step counts and learning rates;
+then the arm's observation normaliser updated from its whole rollout. Arms without slots are left
+exactly as they were (every write is masked by ``storage.arm_active``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+
+from orso_warp.arms import PPOConfig
+from orso_warp.slot_storage import SlotRolloutStorage
+from orso_warp.stacked_models import ENTROPY_CONST, StackedActorCritic, log_prob
+
+ADAM_BETAS = (0.9, 0.999)
+ADAM_EPS = 1e-8
+
+
+class StackedPPO:
+    """Optimizer state of K arms (Adam moments, step counts, learning rates) and the stacked update."""
+
+    def __init__(self, models: StackedActorCritic, storage: SlotRolloutStorage, cfg: PPOConfig):
+        if cfg.schedule not in ("adaptive", "fixed"):
+            raise ValueError(f"Unknown schedule {cfg.schedule!r}")
+        self.models, self.storage, self.cfg = models, storage, cfg
+        K, P, dev = models.num_arms, models.num_params, models.device
+        self.exp_avg = torch.zeros(K, P, device=dev)
+        self.exp_avg_sq = torch.zeros(K, P, device=dev)
+        self.adam_step = torch.zeros(K, dtype=torch.float64, device=dev)
+        """(num_arms,) Adam step count (float64 like the Python float torch.optim.Adam computes with)."""
+        self.learning_rate = torch.full((K,), float(cfg.learning_rate), dtype=torch.float64, device=dev)
+        """(num_arms,) per-arm learning rate (float64 like rsl-rl's Python float)."""
+        self.old_std = torch.ones(K, models.num_actions, device=dev)
+        """(num_arms, num_actions) clamped std of each arm during the rollout (the KL's reference)."""
+        self.loss_sums = torch.zeros(K, 3, dtype=torch.float64, device=dev)
+        """(num_arms, 3) value loss, surrogate loss and entropy loss summed over the update's minibatches."""
+        self._perm = torch.zeros(K, storage.num_steps * storage.num_envs, dtype=torch.long, device=dev)
+
+    def reset_arm(self, k: int) -> None:
+        """An empty optimizer for arm k at the configured learning rate."""
+        self.exp_avg[k].zero_()
+        self.exp_avg_sq[k].zero_()
+        self.adam_step[k] = 0.0
+        self.learning_rate[k] = float(self.cfg.learning_rate)
+        self.old_std[k].fill_(1.0)
+
+    def _arm_mean(self, x: torch.Tensor, mask: torch.Tensor, i: int) -> torch.Tensor:
+        """Per-arm mean (K,) of a per-row tensor (blocks, rows) of minibatch ``i``, rows outside ``mask`` excluded."""
+        s = torch.zeros(self.models.num_arms, dtype=x.dtype, device=x.device)
+        s = s.index_add(0, self.storage.u_arm, (x * mask).sum(1))
+        return s / self.storage.arm_mb_size[:, i].clamp(min=1).to(x.dtype)
+
+    def _permutations(self, permutation_fn: Callable[[int, int], torch.Tensor] | None) -> None:
+        """Each arm's permutation of its L_k samples (rsl-rl draws one and reuses it every epoch)."""
+        st, K = self.storage, self.models.num_arms
+        if permutation_fn is not None:  # test hook: the permutations a stock learner drew
+            self._perm.zero_()
+            for k in range(K):
+                used = int(st.arm_used[k]) if bool(st.arm_active[k]) else 0
+                if used:
+                    self._perm[k, :used].copy_(permutation_fn(k, used))
+            return
+        L = self._perm.shape[1]
+        keys = torch.rand(K, L, device=self._perm.device)
+        pos = torch.arange(L, device=self._perm.device)
+        keys.masked_fill_(pos[None] >= st.arm_used[:, None], 2.0)
+        self._perm.copy_(keys.argsort(dim=1))
+
+    def update(self, permutation_fn: Callable[[int, int], torch.Tensor] | None = None) -> None:
+        """One PPO update of every active arm; losses summed into ``loss_sums`` (no host sync)."""
+        cfg, m, st = self.cfg, self.models, self.storage
+        nm, L = cfg.num_mini_batches, st.num_steps * st.num_envs
+        arm, active = st.u_arm, st.arm_active
+        b1, b2 = ADAM_BETAS
+        Pa = m.num_actor_params
+        with torch.no_grad():
+            self._permutations(permutation_fn)
+            idx, mb_mask = st.minibatch_index(self._perm)
+            arms = arm.repeat(nm)
+            mb_xa = m.normalize("actor", st.obs["actor"].view(L, -1)[idx].flatten(0, 1), arms).view(*idx.shape, -1)
+            if m.shared_obs and not cfg.obs_normalization:
+                mb_xc = mb_xa
+            else:
+                mb_xc = m.normalize("critic", st.obs["critic"].view(L, -1)[idx].flatten(0, 1), arms).view(*idx.shape, -1)
+            mb_act, mb_mu = st.actions.view(L, -1)[idx], st.mu.view(L, -1)[idx]
+            mb_v, mb_ret = st.values.view(L)[idx], st.returns.view(L)[idx]
+            mb_adv, mb_logp = st.advantages.view(L)[idx], st.logp.view(L)[idx]
+            old_std = self.old_std[arm][:, None]
+            self.loss_sums.zero_()
+
+        for _ in range(cfg.num_learning_epochs):
+            for i in range(nm):
+                P = m.pieces(m.flat.index_select(0, arm))  # backward: one index_add
+                mu = m.mlp("actor", P, mb_xa[i])
+                std = m.std(P[m.std_name])[:, None]
+                values = m.mlp("critic", P, mb_xc[i]).squeeze(-1)
+
+                # Adaptive learning rate from each arm's own mean KL on this minibatch
+                if cfg.desired_kl is not None and cfg.schedule == "adaptive":
+                    with torch.no_grad():
+                        var_ratio = (old_std / std).pow(2)
+                        t1 = ((mb_mu[i] - mu) / std).pow(2)
+                        kl = (0.5 * (var_ratio + t1 - 1 - var_ratio.log())).sum(-1)
+                        kl_mean = self._arm_mean(kl, mb_mask[i], i)
+                        lr = self.learning_rate
+                        hi = active & (kl_mean > cfg.desired_kl * 2.0)
+                        lo = active & (kl_mean < cfg.desired_kl / 2.0) & (kl_mean > 0.0)
+                        new = torch.where(hi, (lr / 1.5).clamp(min=1e-5), lr)
+                        new = torch.where(lo, (lr * 1.5).clamp(max=1e-2), new)
+                        lr.copy_(new)
+
+                # PPO losses per arm
+                ratio = torch.exp(log_prob(mb_act[i], mu, std) - mb_logp[i])
+                surrogate = -mb_adv[i] * ratio
+                surrogate_clipped = -mb_adv[i] * torch.clamp(ratio, 1.0 - cfg.clip_param, 1.0 + cfg.clip_param)
+                surrogate_loss = self._arm_mean(torch.max(surrogate, surrogate_clipped), mb_mask[i], i)
+                value_clipped = mb_v[i] + (values - mb_v[i]).clamp(-cfg.clip_param, cfg.clip_param)
+                value_losses = (values - mb_ret[i]).pow(2)
+                value_losses_clipped = (value_clipped - mb_ret[i]).pow(2)
+                value_loss = self._arm_mean(torch.max(value_losses, value_losses_clipped), mb_mask[i], i)
+                entropy = (ENTROPY_CONST + m.arm_std(m.flat).log()).sum(-1)
+                loss = surrogate_loss + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
+                (grad,) = torch.autograd.grad((loss * active).sum(), m.flat)
+
+                with torch.no_grad():
+                    self._clip_and_step(grad, Pa, b1, b2)
+                    self.loss_sums.add_(torch.stack([value_loss, surrogate_loss, -entropy], 1).detach().double())
+
+        if cfg.obs_normalization:
+            m.update_normalizers(st, active)
+        with torch.no_grad():
+            st.step.zero_()
+
+    def _clip_and_step(self, grad: torch.Tensor, num_actor_params: int, b1: float, b2: float) -> None:
+        """Clip the actor and critic gradient norms of each arm separately, then one masked Adam step."""
+        cfg, m, active = self.cfg, self.models, self.storage.arm_active
+        if cfg.max_grad_norm is not None:
+            for seg in (grad[:, :num_actor_params], grad[:, num_actor_params:]):
+                norm = torch.linalg.vector_norm(seg, 2, dim=1)
+                seg.mul_(torch.clamp(cfg.max_grad_norm / (norm + 1e-6), max=1.0)[:, None])
+        step = self.adam_step + active.double()
+        bias_correction1 = 1 - b1 ** step.clamp(min=1)
+        bias_correction2 = 1 - b2 ** step.clamp(min=1)
+        step_size = (self.learning_rate / bias_correction1).float()[:, None]
+        bias_correction2_sqrt = bias_correction2.sqrt().float()[:, None]
+        mo = torch.lerp(self.exp_avg, grad, 1 - b1)
+        v = torch.addcmul(self.exp_avg_sq * b2, grad, grad, value=1 - b2)
+        denom = v.sqrt() / bias_correction2_sqrt + ADAM_EPS
+        p = m.flat + (-step_size * mo) / denom
+        act = active[:, None]
+        self.exp_avg.copy_(torch.where(act, mo, self.exp_avg))
+        self.exp_avg_sq.copy_(torch.where(act, v, self.exp_avg_sq))
+        m.flat.copy_(torch.where(act, p, m.flat))
+        self.adam_step.copy_(step)
+
+
+__all__ = ["ADAM_BETAS", "ADAM_EPS", "StackedPPO"]
