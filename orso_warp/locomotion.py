@@ -3,7 +3,11 @@
 A far target sits at x = 1000 m. The potential is -distance_to_target / dt, so the per-step change
 of potential (``progress``) is the speed toward the target in m/s: the task metric, averaged over
 the episode, as in Eureka/ORSO. Everything is read from qpos/qvel of the root free joint and the
-hinge joints, so no kinematics pass is needed per step.
+hinge joints, so no kinematics pass is needed per step. Every per-joint quantity (joint positions,
+velocities, limits, scaled positions; in the observations and in the reward state) is in *actuator
+order*, the order of the actions, so ``actions * dof_vel`` pairs each motor with its own joint
+(MuJoCo's actuator-to-joint map ``actuator_trnid``; the ant's actuators run hip_4, ankle_4, hip_1, ...
+while its joints run hip_1, ankle_1, ...).
 
 The per-world math is four Warp kernels: the torso frame (up and heading axes, local velocities,
 direction to the target) for the observations and for the reward state, the potentials, and the
@@ -25,9 +29,9 @@ from orso_warp.sim import PhysicsOptions
 from orso_warp.task import Task, shipped_path
 
 TARGET_X = 1000.0
-NUM_ROOT_OBS = 11
+NUM_ROOT_OBS = 14
 """Observations before the joint blocks: height, local linear (3) and angular (3) velocity, up_z,
-heading_proj, sin and cos of the angle to the target."""
+heading_proj, sin and cos of the angle to the target, gravity in the torso frame (3)."""
 
 
 # -- the torso frame, per world ------------------------------------------------------------------
@@ -57,9 +61,10 @@ def _heading_proj(heading: wp.vec3, to_target: wp.vec3) -> float:
 
 
 @wp.func
-def _dof_pos_scaled(qpos: wp.array2d(dtype=float), lower: wp.array(dtype=float), upper: wp.array(dtype=float),
-                    i: int, j: int) -> float:  # fmt: skip
-    return 2.0 * (qpos[i, 7 + j] - lower[j]) / (upper[j] - lower[j]) - 1.0
+def _dof_pos_scaled(qpos: wp.array2d(dtype=float), qadr: wp.array(dtype=int), lower: wp.array(dtype=float),
+                    upper: wp.array(dtype=float), i: int, j: int) -> float:  # fmt: skip
+    """Joint j (actuator order; its qpos address ``qadr[j]``) mapped to [-1, 1] over its range."""
+    return 2.0 * (qpos[i, qadr[j]] - lower[j]) / (upper[j] - lower[j]) - 1.0
 
 
 @wp.func
@@ -117,12 +122,14 @@ def _observations_kernel(
     qpos: wp.array2d(dtype=float),
     qvel: wp.array2d(dtype=float),
     target: wp.array2d(dtype=float),
+    qadr: wp.array(dtype=int),
+    dadr: wp.array(dtype=int),
     lower: wp.array(dtype=float),
     upper: wp.array(dtype=float),
     actions: wp.array2d(dtype=float),
     obs: wp.array2d(dtype=float),
 ):
-    """The policy observation, (N, 11 + 3 J): see the layout in ``observations`` below."""
+    """The policy observation, (N, 14 + 3 J): see the layout in ``observations`` below."""
     i = wp.tid()
     q = _torso_quat(qpos, i)
     to_target = _target_direction(qpos, target, i)
@@ -137,10 +144,13 @@ def _observations_kernel(
     obs[i, 8] = _heading_proj(wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0)), to_target)
     obs[i, 9] = wp.sin(angle_to_target)
     obs[i, 10] = wp.cos(angle_to_target)
+    gravity = wp.quat_rotate_inv(q, wp.vec3(0.0, 0.0, -1.0))  # which way the torso leans
+    for k in range(3):
+        obs[i, 11 + k] = gravity[k]
     nj = lower.shape[0]
     for j in range(nj):
-        obs[i, NUM_ROOT_OBS + j] = _dof_pos_scaled(qpos, lower, upper, i, j)
-        obs[i, NUM_ROOT_OBS + nj + j] = qvel[i, 6 + j] * 0.1
+        obs[i, NUM_ROOT_OBS + j] = _dof_pos_scaled(qpos, qadr, lower, upper, i, j)
+        obs[i, NUM_ROOT_OBS + nj + j] = qvel[i, dadr[j]] * 0.1
         obs[i, NUM_ROOT_OBS + 2 * nj + j] = actions[i, j]
 
 
@@ -149,12 +159,17 @@ def _reward_frame_kernel(
     qpos: wp.array2d(dtype=float),
     qvel: wp.array2d(dtype=float),
     target: wp.array2d(dtype=float),
+    qadr: wp.array(dtype=int),
+    dadr: wp.array(dtype=int),
     lower: wp.array(dtype=float),
     upper: wp.array(dtype=float),
     up: wp.array2d(dtype=float),
     heading: wp.array2d(dtype=float),
     heading_proj: wp.array(dtype=float),
     ang_velocity_world: wp.array2d(dtype=float),
+    projected_gravity: wp.array2d(dtype=float),
+    dof_pos: wp.array2d(dtype=float),
+    dof_vel: wp.array2d(dtype=float),
     dof_pos_scaled: wp.array2d(dtype=float),
 ):
     """The reward state's torso-frame entries (documented in ``locomotion_reward_state_doc``)."""
@@ -163,13 +178,17 @@ def _reward_frame_kernel(
     up_i = wp.quat_rotate(q, wp.vec3(0.0, 0.0, 1.0))
     heading_i = wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0))
     ang_world_i = wp.quat_rotate(q, wp.vec3(qvel[i, 3], qvel[i, 4], qvel[i, 5]))
+    gravity_i = wp.quat_rotate_inv(q, wp.vec3(0.0, 0.0, -1.0))
     for k in range(3):
         up[i, k] = up_i[k]
         heading[i, k] = heading_i[k]
         ang_velocity_world[i, k] = ang_world_i[k]
+        projected_gravity[i, k] = gravity_i[k]
     heading_proj[i] = _heading_proj(heading_i, _target_direction(qpos, target, i))
-    for j in range(lower.shape[0]):
-        dof_pos_scaled[i, j] = _dof_pos_scaled(qpos, lower, upper, i, j)
+    for j in range(lower.shape[0]):  # actuator order
+        dof_pos[i, j] = qpos[i, qadr[j]]
+        dof_vel[i, j] = qvel[i, dadr[j]]
+        dof_pos_scaled[i, j] = _dof_pos_scaled(qpos, qadr, lower, upper, i, j)
 
 
 @dataclass
@@ -200,12 +219,15 @@ def locomotion_reward_state_doc(num_dofs: int) -> dict[str, str]:
         "up_vector": "(N, 3) torso's local z axis expressed in the world (upright: (0, 0, 1))",
         "heading_vector": "(N, 3) torso's local x axis (forward) expressed in the world",
         "up_proj": "(N,) z component of up_vector: 1 upright, 0 lying, -1 upside down",
+        "projected_gravity": "(N, 3) unit gravity direction in the torso frame (upright: (0, 0, -1)): which way it leans",
         "heading_proj": "(N,) cosine of the angle between the torso's heading and the direction to the target",
-        "dof_pos": f"(N, {j}) joint angles of the {j} actuated hinge joints, rad",
-        "dof_vel": f"(N, {j}) joint angular velocities, rad/s",
-        "dof_pos_scaled": f"(N, {j}) joint angles mapped to [-1, 1] over each joint's range (+-1 = at a limit)",
-        "dof_limit_lower": f"({j},) lower joint limits, rad",
-        "dof_limit_upper": f"({j},) upper joint limits, rad",
+        "dof_pos": f"(N, {j}) joint angles of the {j} actuated hinge joints, rad, in actuator order (column k is "
+                   "the joint that actions[:, k] drives)",
+        "dof_vel": f"(N, {j}) joint angular velocities, rad/s, actuator order (actions * dof_vel is per-motor power)",
+        "dof_pos_scaled": f"(N, {j}) joint angles mapped to [-1, 1] over each joint's range (+-1 = at a limit), "
+                          "actuator order",
+        "dof_limit_lower": f"({j},) lower joint limits, rad, actuator order",
+        "dof_limit_upper": f"({j},) upper joint limits, rad, actuator order",
         "potentials": "(N,) -distance_to_target / dt (the target is 1000 m ahead along +x)",
         "prev_potentials": "(N,) potentials at the previous step",
         "progress": "(N,) potentials - prev_potentials: speed toward the target this step, m/s",
@@ -220,8 +242,13 @@ def make_locomotion_task(spec: LocomotionSpec) -> Task:
     """Build a run-forward Task for a model whose first joint is a free root joint, then hinges."""
     mjm = mujoco.MjModel.from_xml_path(str(spec.mjcf))
     num_dofs = mjm.nq - 7
-    lower = torch.tensor(mjm.jnt_range[1:, 0], dtype=torch.float32)
-    upper = torch.tensor(mjm.jnt_range[1:, 1], dtype=torch.float32)
+    joints = mjm.actuator_trnid[:, 0]  # actuator order: the joint actuator k drives
+    if sorted(joints.tolist()) != list(range(1, mjm.njnt)):
+        raise ValueError(f"{spec.mjcf}: locomotion needs one actuator per hinge joint (actuated joints: {joints})")
+    qadr = torch.tensor(mjm.jnt_qposadr[joints], dtype=torch.int32)
+    dadr = torch.tensor(mjm.jnt_dofadr[joints], dtype=torch.int32)
+    lower = torch.tensor(mjm.jnt_range[joints, 0], dtype=torch.float32)
+    upper = torch.tensor(mjm.jnt_range[joints, 1], dtype=torch.float32)
     init_qpos = torch.tensor(mjm.qpos0, dtype=torch.float32)
     # Device copies of the constants, made once per device: a torch.tensor(...) or .to(cuda) inside
     # the step would be a blocking host-to-device copy, i.e. a host sync on every env step.
@@ -231,7 +258,8 @@ def make_locomotion_task(spec: LocomotionSpec) -> Task:
         c = device_consts.get(env.device)
         if c is None:
             dev = env.device
-            c = device_consts[env.device] = {"lower": lower.to(dev), "upper": upper.to(dev), "init_qpos": init_qpos.to(dev)}
+            c = device_consts[env.device] = {"lower": lower.to(dev), "upper": upper.to(dev), "qadr": qadr.to(dev),
+                                             "dadr": dadr.to(dev), "init_qpos": init_qpos.to(dev)}
         return c
 
     def setup(env) -> dict[str, torch.Tensor]:
@@ -254,12 +282,13 @@ def make_locomotion_task(spec: LocomotionSpec) -> Task:
 
     def observations(env) -> torch.Tensor:
         # Layout: torso height, local linear velocity (3), body angular velocity * 0.25 (3), up_z,
-        # heading_proj, sin and cos of the angle to the target in the torso frame, then per joint:
-        # dof_pos_scaled (J), joint velocity * 0.1 (J), the last actions (J).
+        # heading_proj, sin and cos of the angle to the target in the torso frame, gravity in the torso
+        # frame (3), then per joint in actuator order: dof_pos_scaled (J), joint velocity * 0.1 (J), the
+        # last actions (J).
         obs = torch.empty(env.num_envs, NUM_ROOT_OBS + 3 * num_dofs, device=env.device)
         c = const(env)
-        env.launch_kernel(_observations_kernel, env.sim.qpos, env.sim.qvel, env.buffers["target"], c["lower"],
-                          c["upper"], env.actions, obs)  # fmt: skip
+        env.launch_kernel(_observations_kernel, env.sim.qpos, env.sim.qvel, env.buffers["target"], c["qadr"],
+                          c["dadr"], c["lower"], c["upper"], env.actions, obs)  # fmt: skip
         return obs
 
     def terminated(env) -> torch.Tensor:
@@ -270,10 +299,12 @@ def make_locomotion_task(spec: LocomotionSpec) -> Task:
 
     def reward_state(env) -> dict[str, torch.Tensor]:
         n, dev, c = env.num_envs, env.device, const(env)
-        up, heading, ang_world = (torch.empty(n, 3, device=dev) for _ in range(3))
-        heading_proj, dof_scaled = torch.empty(n, device=dev), torch.empty(n, num_dofs, device=dev)
-        env.launch_kernel(_reward_frame_kernel, env.sim.qpos, env.sim.qvel, env.buffers["target"], c["lower"],
-                          c["upper"], up, heading, heading_proj, ang_world, dof_scaled)  # fmt: skip
+        up, heading, ang_world, gravity = (torch.empty(n, 3, device=dev) for _ in range(4))
+        heading_proj = torch.empty(n, device=dev)
+        dof_pos, dof_vel, dof_scaled = (torch.empty(n, num_dofs, device=dev) for _ in range(3))
+        env.launch_kernel(_reward_frame_kernel, env.sim.qpos, env.sim.qvel, env.buffers["target"], c["qadr"],
+                          c["dadr"], c["lower"], c["upper"], up, heading, heading_proj, ang_world, gravity, dof_pos,
+                          dof_vel, dof_scaled)  # fmt: skip
         qvel = env.sim.qvel
         b = env.buffers
         return {
@@ -284,9 +315,10 @@ def make_locomotion_task(spec: LocomotionSpec) -> Task:
             "up_vector": up,
             "heading_vector": heading,
             "up_proj": up[:, 2],
+            "projected_gravity": gravity,
             "heading_proj": heading_proj,
-            "dof_pos": env.sim.qpos[:, 7:],
-            "dof_vel": qvel[:, 6:],
+            "dof_pos": dof_pos,
+            "dof_vel": dof_vel,
             "dof_pos_scaled": dof_scaled,
             "dof_limit_lower": c["lower"],
             "dof_limit_upper": c["upper"],

@@ -84,7 +84,7 @@ def test_step_results_are_not_overwritten_by_the_next_step():
 @pytest.mark.parametrize("gym_id,n_act", [("orso_warp/Ant-v0", 8), ("orso_warp/Humanoid-v0", 17)])
 def test_locomotion_ids_construct_and_step(gym_id, n_act):
     env = gym.make(gym_id, num_envs=4, device="cpu")
-    n_obs = 9 + 3 * n_act + 2  # height, local velocities, up/heading, target angle, joints, velocities, actions
+    n_obs = 14 + 3 * n_act  # height, local velocities, up/heading, target angle, gravity (3), joints, velocities, actions
     assert env.unwrapped.env.task.num_obs == n_obs
     obs, _ = env.reset(seed=0)
     assert obs.shape == (4, n_obs) and env.action_space.shape == (4, n_act)

@@ -139,21 +139,52 @@ def test_locomotion_torso_frame_matches_mujoco(env_factory, task_name):
         heading_flat = np.array([heading[0], heading[1], 0.0]) / np.linalg.norm(heading[:2])
         target_local = rotate(q, to_target, inverse=True)
         angle = np.arctan2(target_local[1], target_local[0])
-        scaled = 2 * (qpos[i, 7:] - env.mjm.jnt_range[1:, 0]) / np.diff(env.mjm.jnt_range[1:], axis=1)[:, 0] - 1
+        joints = env.mjm.actuator_trnid[:, 0]  # actuator order
+        jpos, jvel = qpos[i, env.mjm.jnt_qposadr[joints]], qvel[i, env.mjm.jnt_dofadr[joints]]
+        lo, hi = env.mjm.jnt_range[joints, 0], env.mjm.jnt_range[joints, 1]
+        scaled = 2 * (jpos - lo) / (hi - lo) - 1
+        gravity = rotate(q, [0, 0, -1], inverse=True)
         expected_state = {
             "up_vector": up, "heading_vector": heading, "up_proj": up[2],
             "heading_proj": heading_flat @ to_target, "torso_ang_velocity": rotate(q, qvel[i, 3:6]),
-            "dof_pos_scaled": scaled,
+            "dof_pos_scaled": scaled, "dof_pos": jpos, "dof_vel": jvel, "projected_gravity": gravity,
         }  # fmt: skip
         for key, want in expected_state.items():
             np.testing.assert_allclose(state[key][i].numpy(), want, atol=1e-5, err_msg=key)
         expected_obs = np.concatenate([
             [qpos[i, 2]], rotate(q, qvel[i, 0:3], inverse=True), qvel[i, 3:6] * 0.25, [up[2]],
-            [heading_flat @ to_target, np.sin(angle), np.cos(angle)], scaled, qvel[i, 6:] * 0.1,
+            [heading_flat @ to_target, np.sin(angle), np.cos(angle)], gravity, scaled, jvel * 0.1,
             env.actions[i].double().numpy(),
         ])  # fmt: skip
-        assert obs.shape == (n, 11 + 3 * j)
+        assert obs.shape == (n, 14 + 3 * j)
         np.testing.assert_allclose(obs[i].numpy(), expected_obs, atol=1e-5)
+
+
+@pytest.mark.parametrize("task_name", ["ant", "humanoid"])
+def test_reward_state_joints_are_in_actuator_order(env_factory, task_name):
+    """Column k of every per-joint reward-state entry is the joint actions[:, k] drives (MuJoCo's own
+    actuator_trnid), so an energy term actions * dof_vel multiplies each motor by its own joint's speed."""
+    env = env_factory(task_name, num_envs=2)
+    mjm = env.mjm
+    joints = mjm.actuator_trnid[:, 0]
+    env.sim.qpos[:, 7:] = torch.linspace(-0.3, 0.3, mjm.nq - 7)  # a distinct value per joint
+    env.sim.qvel[:, 6:] = torch.linspace(-2.0, 2.0, mjm.nv - 6)
+    state = env.task.reward_state(env)
+    qpos, qvel = env.sim.qpos[0].double().numpy(), env.sim.qvel[0].double().numpy()
+    np.testing.assert_allclose(state["dof_pos"][0].numpy(), qpos[mjm.jnt_qposadr[joints]], atol=1e-6)
+    np.testing.assert_allclose(state["dof_vel"][0].numpy(), qvel[mjm.jnt_dofadr[joints]], atol=1e-6)
+    np.testing.assert_allclose(state["dof_limit_lower"].numpy(), mjm.jnt_range[joints, 0], atol=1e-6)
+    np.testing.assert_allclose(state["dof_limit_upper"].numpy(), mjm.jnt_range[joints, 1], atol=1e-6)
+    assert state["actions"].shape[1] == state["dof_vel"].shape[1] == mjm.nu
+    assert "actuator order" in env.task.reward_state_doc["dof_vel"]
+
+
+def test_cartpole_reward_state_follows_its_actuator(env_factory):
+    env = env_factory("cartpole", num_envs=2)
+    (joint,) = env.mjm.actuator_trnid[:, 0]  # the one motor pushes the cart
+    env.sim.qpos[:] = torch.tensor([0.25, -0.1])
+    assert env.task.reward_state(env)["cart_pos"][0] == pytest.approx(0.25)
+    assert env.mjm.jnt_qposadr[joint] == 0
 
 
 def test_cartpole_metric_is_the_episode_length(env_factory, variant):
