@@ -1,4 +1,4 @@
-"""The ``orso-warp`` command: train, record, generate, tasks. Flags come from the dataclasses (tyro)."""
+"""The ``orso-warp`` command: train, record, export, play, generate, tasks. Flags come from the dataclasses (tyro)."""
 
 from __future__ import annotations
 
@@ -43,6 +43,33 @@ class Record:
     device: str | None = None
     round: int | None = None
     """With --arm ID: the candidate set the arm belongs to (--generator runs; default: the last one)."""
+
+
+@dataclass
+class Export:
+    """Write an arm's actor (mean action, observation normaliser inside) as ONNX/TorchScript to RUN_DIR/export/."""
+
+    run_dir: tyro.conf.Positional[str]
+    arm: str = "best"
+    """best (from summary.json: the best over every candidate set) or an arm index."""
+    format: Literal["onnx", "torchscript", "both"] = "both"
+    """<arm>.onnx, <arm>.pt (TorchScript) or both; <arm>.json beside them says what they are."""
+    round: int | None = None
+    """With --arm ID: the candidate set the arm belongs to (--generator runs; default: the last one)."""
+
+
+@dataclass
+class Play:
+    """Roll an exported policy out in its task (one world per episode) and print the task metric per episode."""
+
+    source: tyro.conf.Positional[str]
+    """An exported .pt/.onnx file (with its .json), or a run folder: its best arm's export (made if missing)."""
+    episodes: int = 1
+    record: bool = False
+    """Also write the episodes as MCAP (as ``record`` does; files named play_<arm>_ep<i>.mcap)."""
+    device: str | None = None
+    seed: int = 0
+    """Env seed; 0 plays the episodes ``orso-warp record`` writes (same seed, same episode count)."""
 
 
 @dataclass
@@ -112,6 +139,27 @@ def run_record(cmd: Record) -> list[Path]:
     return paths
 
 
+def run_export(cmd: Export) -> dict[str, Path]:
+    from orso_warp.export import export_run
+
+    paths = export_run(cmd.run_dir, cmd.arm, cmd.format, cmd.round)
+    for p in paths.values():
+        print(p)
+    return paths
+
+
+def run_play(cmd: Play) -> dict:
+    from orso_warp.export import play
+
+    result = play(cmd.source, cmd.episodes, cmd.device, cmd.seed, cmd.record)
+    print(f"[play] {result['file']} on {result['task']}: {result['metric']}", file=sys.stderr)
+    for i, (m, n) in enumerate(zip(result["metrics"], result["lengths"])):
+        print(f"episode {i}: {m:.6g} ({n} steps)")
+    for p in result.get("episodes_mcap", []):
+        print(p)
+    return result
+
+
 def run_generate(cmd: Generate) -> list[Path]:
     from orso_warp.candidates import validator_for
     from orso_warp.generate import generate_candidates
@@ -138,12 +186,13 @@ def run_tasks(cmd: Tasks) -> None:
 def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="[%(name)s] %(levelname)s %(message)s")
     cmd = tyro.extras.subcommand_cli_from_dict(
-        {"train": Train, "record": Record, "generate": Generate, "tasks": Tasks},
+        {"train": Train, "record": Record, "export": Export, "play": Play, "generate": Generate, "tasks": Tasks},
         args=argv,
         prog="orso-warp",
     )
     try:
-        {Train: run_train, Record: run_record, Generate: run_generate, Tasks: run_tasks}[type(cmd)](cmd)
+        {Train: run_train, Record: run_record, Export: run_export, Play: run_play, Generate: run_generate,
+         Tasks: run_tasks}[type(cmd)](cmd)
     except (FileNotFoundError, FileExistsError, ValueError, KeyError) as e:
         # Bad input ends in one clear line, not a traceback from deep inside.
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
