@@ -122,9 +122,13 @@ def test_play_a_run_folder_exports_its_best_arm_first(trained, tmp_path):
 def test_export_by_arm_and_format_and_bad_input(trained, tmp_path):
     rd = tmp_path / "copy"
     shutil.copytree(trained[1], rd, ignore=shutil.ignore_patterns("export", "episodes"))
+    trained_with = {"commit": "abc1234", "versions": {"torch": "2.11.0"}}
+    (rd / "provenance.json").write_text(json.dumps(trained_with))  # a run that recorded its own
     main(["export", str(rd), "--arm", "0", "--round", "0", "--format", "onnx"])
     meta = json.loads((rd / "export" / "arm0_human.json").read_text())
     assert meta["files"] == {"onnx": "arm0_human.onnx"} and meta["policy"]["checkpoint"] == "arms/0_human.pt"
+    assert meta["provenance"] == trained_with and meta["provenance_source"] == "run: provenance.json"
+    assert meta["exported_with"]["versions"]["torch"] == torch.__version__
     for argv in (["export", str(rd), "--arm", "7"], ["export", str(tmp_path / "nothing")],
                  ["play", str(tmp_path / "nothing.pt")], ["play", str(rd / "config.json")]):
         with pytest.raises(SystemExit):
