@@ -15,6 +15,7 @@ Where things are:
   run_dir.py        the run folder: paths, atomic writes, history
   mcap_log.py       episodes and the selection timeline as MCAP for Foxglove (mcap_read.py reads them)
   record.py         roll out an arm's policy and write MCAP episodes
+  export.py         an arm's actor as ONNX / TorchScript, and play
   generate/         reward candidate generators (parametric, LLM)
   provenance.py     commit, versions, device and date beside every result; the lock's pins
   cli.py            the orso-warp command

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import logging
 import shutil
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -29,7 +30,7 @@ from orso_warp.candidates import (
 from orso_warp.config import OrsoConfig
 from orso_warp.run_dir import RunDir, atomic_write_json
 from orso_warp.task import Task
-from orso_warp.utility import EpisodeWindow
+from orso_warp.utility import MetricWindow
 
 log = logging.getLogger(__name__)
 
@@ -53,29 +54,31 @@ class ArmStats:
     utilities: list[float] = field(default_factory=list)
     """Finite utility (wacs) of every selection step the arm took part in: its learning curve for the
     regret trigger (rounds.py)."""
-    window: EpisodeWindow = field(default_factory=lambda: EpisodeWindow(32))
-    """The arm's recent finished episodes (cs_j), see utility.py."""
+    unstable: int = 0
+    """World resets of this arm's slots because the simulation diverged (not the reward's fault)."""
+    window: MetricWindow | None = None
+    """The arm's cs_j (utility.py)."""
 
     def state_dict(self) -> dict:
-        d = asdict(self) | {"window": self.window.state_dict()}
-        return d
+        return {k: v for k, v in asdict(self).items() if k != "window"} | {"window": self.window.state_dict()}
 
     @staticmethod
-    def from_state_dict(d: dict, min_episodes: int) -> ArmStats:
+    def from_state_dict(d: dict, make_window: Callable[[], MetricWindow]) -> ArmStats:
         d = dict(d)
-        window = EpisodeWindow(min_episodes)
-        window.load_state_dict(d.pop("window", d.pop("recent", [])))
+        window = make_window()
+        window.load_state_dict(d.pop("window"))
         return ArmStats(**{**d, "curve": [tuple(c) for c in d["curve"]]}, window=window)
 
 
 class ArmSet:
     """K arms: ``candidates[k]``, ``guards[k]`` (the reward the env calls) and ``stats[k]``."""
 
-    def __init__(self, candidates: list[RewardCandidate], device: torch.device, min_episodes: int, round_index: int):
+    def __init__(self, candidates: list[RewardCandidate], device: torch.device, make_window: Callable[[], MetricWindow],
+                 round_index: int):
         self.candidates = candidates
         self.guards = [GuardedReward(c, device) for c in candidates]
-        self.stats = [ArmStats(c.name, window=EpisodeWindow(min_episodes)) for c in candidates]
-        self.min_episodes = min_episodes
+        self.stats = [ArmStats(c.name, window=make_window()) for c in candidates]
+        self.make_window = make_window
         for k, c in enumerate(candidates):
             if c.source == UNUSED:
                 self.stats[k].quarantined = f"no valid candidate for this arm in round {round_index}"
@@ -109,7 +112,7 @@ class ArmSet:
         return {"stats": [s.state_dict() for s in self.stats], "guard_errors": [g.error for g in self.guards]}
 
     def load_state_dict(self, state: dict) -> None:
-        self.stats = [ArmStats.from_state_dict(d, self.min_episodes) for d in state["stats"]]
+        self.stats = [ArmStats.from_state_dict(d, self.make_window) for d in state["stats"]]
         for g, err in zip(self.guards, state["guard_errors"]):
             g.error = err
 

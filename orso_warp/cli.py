@@ -125,7 +125,10 @@ def run_train(cmd: Train) -> dict:
         run = Orso(cfg)
     print(f"[orso] run folder: {run.rd.path}  device: {run.device}  arms: {run.K} "
           f"({', '.join(c.name for c in run.candidates)})", file=sys.stderr)
-    summary = run.run()
+    try:
+        summary = run.run()
+    except Exception as e:  # its traceback is in RUN_DIR/run.log (Orso logs it)
+        raise TrainingFailed(run.rd.path, run.step_index, e) from e
     print(json.dumps(json_safe(summary), indent=2, default=str))  # as summary.json: NaN -> null
     return summary
 
@@ -183,21 +186,41 @@ def run_tasks(cmd: Tasks) -> None:
         print(f"## {t.name}: {t.description}\n\ntask metric: {t.metric_doc}\n\n{t.reward_state_markdown()}\n")
 
 
+class TrainingFailed(Exception):
+    """An error inside the training loop (not bad input): where its traceback is and how to go on."""
+
+    def __init__(self, run_dir: Path, step: int, error: Exception):
+        super().__init__(f"training failed in selection step {step}: {type(error).__name__}: {error}\n"
+                         f"  traceback: {run_dir / 'run.log'} (or run again with --debug)\n"
+                         f"  the checkpoint after step {step - 1} is kept; resume with: "
+                         f"orso-warp train --resume {run_dir}")
+
+
+INPUT_ERRORS = (FileNotFoundError, FileExistsError, ValueError, KeyError)
+"""Bad input (a missing file, a malformed candidate or task, a bad config value): one clear line."""
+
+
 def main(argv: list[str] | None = None) -> None:
+    """``orso-warp [--debug] COMMAND ...``; ``--debug`` lets an error end in its full traceback."""
     logging.basicConfig(level=logging.INFO, format="[%(name)s] %(levelname)s %(message)s")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    argv = [a for a in argv if a != "--debug"]
     cmd = tyro.extras.subcommand_cli_from_dict(
         {"train": Train, "record": Record, "export": Export, "play": Play, "generate": Generate, "tasks": Tasks},
         args=argv,
         prog="orso-warp",
+        description="ORSO on MuJoCo Warp. Add --debug before the command to see an error's full traceback.",
     )
     try:
         {Train: run_train, Record: run_record, Export: run_export, Play: run_play, Generate: run_generate,
          Tasks: run_tasks}[type(cmd)](cmd)
-    except (FileNotFoundError, FileExistsError, ValueError, KeyError) as e:
-        # Bad input ends in one clear line, not a traceback from deep inside.
+    except (TrainingFailed, *INPUT_ERRORS) as e:
+        if debug:  # the error itself, with its full traceback
+            raise (e.__cause__ if isinstance(e, TrainingFailed) else e) from None
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
         print(f"orso-warp: error: {msg}", file=sys.stderr)
-        raise SystemExit(2) from None
+        raise SystemExit(1 if isinstance(e, TrainingFailed) else 2) from None
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Literal
 
 from orso_warp.arms import PPOConfig
@@ -37,14 +37,18 @@ class OrsoConfig:
     """cpu, cuda, cuda:N; None picks CUDA when present."""
     budget: float = 5.0
     """B: total PPO iterations = B x n_iters, summed over all arms (counted in env steps)."""
-    n_iters: int = 1000
-    """PPO iterations of one full training of one policy."""
+    n_iters: int | None = None
+    """PPO iterations of one full training of one policy. None: the task's own (``Task.n_iters``)."""
     iters_per_step: int | None = None
     """N, PPO iterations per selection step. Default max(1, n_iters // 100)."""
     utility_gamma: float = 0.9
     """g in wacs = sum_j cs_j g^(L-1-j) / sum_j g^(L-1-j): recent iterations of a step weigh more."""
     metric_window: int = 32
-    """cs_j = mean task metric of an arm's most recent episodes (at least this many, whole iterations)."""
+    """Episode-total metrics (cartpole): cs_j = mean metric of an arm's most recent finished episodes,
+    at least this many (whole iterations). Per-step metrics (speed) use every step instead (utility.py)."""
+    metric_max_age: int | None = None
+    """Episode-total metrics: the oldest finished episodes cs_j may use, in the arm's own PPO iterations.
+    None: one longest episode, ceil(episode_length / ppo.num_steps_per_env)."""
     bank: Literal["stock", "batched"] = "stock"
     """stock: one rsl-rl PPO per arm (reference). batched: the stacked bank (batched_bank.py)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -60,6 +64,9 @@ class OrsoConfig:
     sparse_run: str | None = None
     """Run folder of a --baseline metric run (the 'sparse' score of the normalisation)."""
     progress: bool = True
+    stop_after_s: float | None = None
+    """Stop cleanly, checkpoint kept, before a selection step that would end after this many seconds of
+    this process's training (GPU jobs with a wall-clock limit); ``--resume`` continues. None: no limit."""
     generator: Literal["none", "parametric", "llm"] = "none"
     """Iterative improvement: how new candidate sets are made within the run (none: keep the first set)."""
     rounds: int = 1
@@ -75,7 +82,7 @@ class OrsoConfig:
             bad(f"num_envs must be >= 1, got {self.num_envs}")
         if self.budget <= 0 or not math.isfinite(self.budget):
             bad(f"budget must be a positive number, got {self.budget}")
-        if self.n_iters < 1:
+        if self.n_iters is not None and self.n_iters < 1:
             bad(f"n_iters must be >= 1, got {self.n_iters}")
         if self.iters_per_step is not None and self.iters_per_step < 1:
             bad(f"iters_per_step must be >= 1, got {self.iters_per_step}")
@@ -83,6 +90,10 @@ class OrsoConfig:
             bad(f"mode must be 'single' or 'split', got {self.mode!r}")
         if self.mode == "split" and (self.num_blocks < 1 or self.num_envs % self.num_blocks):
             bad(f"num_envs ({self.num_envs}) must be a multiple of num_blocks ({self.num_blocks})")
+        if self.metric_window < 1:
+            bad(f"metric_window must be >= 1, got {self.metric_window}")
+        if self.metric_max_age is not None and self.metric_max_age < 1:
+            bad(f"metric_max_age must be >= 1 (or None), got {self.metric_max_age}")
         if not 0.0 <= self.utility_gamma <= 1.0:
             bad(f"utility_gamma must be in [0, 1], got {self.utility_gamma}")
         if self.bank not in ("stock", "batched"):
@@ -91,12 +102,21 @@ class OrsoConfig:
             bad("ppo.num_steps_per_env and ppo.num_mini_batches must be >= 1")
         if self.generator not in ("none", "parametric", "llm"):
             bad(f"generator must be 'none', 'parametric' or 'llm', got {self.generator!r}")
+        if self.stop_after_s is not None and not self.stop_after_s > 0:
+            bad(f"stop_after_s must be > 0 (or None), got {self.stop_after_s}")
         if self.rounds < 1:
             bad(f"rounds must be >= 1, got {self.rounds}")
         if self.rounds > 1 and self.generator == "none":
             bad("rounds > 1 needs --generator parametric or llm (new candidate sets must come from somewhere)")
         if self.generator != "none" and self.baseline != "none":
             bad(f"--generator {self.generator} makes new candidate sets; it cannot run with --baseline {self.baseline}")
+
+    def for_task(self, task) -> OrsoConfig:
+        """This config with the task's training defaults filled in: ``n_iters`` when None, and each PPO
+        setting the task overrides (``Task.ppo``) that is still at PPOConfig's default."""
+        defaults = PPOConfig()
+        ppo = {k: v for k, v in task.ppo.items() if getattr(self.ppo, k) == getattr(defaults, k)}
+        return replace(self, n_iters=self.n_iters or task.n_iters, ppo=replace(self.ppo, **ppo))
 
     @property
     def steps_per_selection(self) -> int:

@@ -4,7 +4,8 @@
 per block of env slots: ORSO trains K policies on K blocks of one batch), the task metric, and
 auto-resets finished worlds inside the step, as rsl-rl expects. Everything stays on the device: no
 per-step host sync. Episode task metrics of finished worlds are reported in
-``extras["episode_metric"]`` (NaN where no episode ended) for the caller to aggregate.
+``extras["episode_metric"]`` (NaN where no episode ended) and this step's per-world task metric in
+``extras["task_metric"]``, for the caller to aggregate.
 
 With ``capture_env_step`` a CUDA step is three graph launches: the actions part, the physics graph
 (``BatchedSim``) and the after-physics part (captured once per reward-slot layout), instead of ~50-100
@@ -279,6 +280,7 @@ class OrsoEnv(VecEnv):
             "time_outs": time_outs,
             "terminated": terminated,
             "unstable": unstable,
+            "task_metric": metric_step,
             "episode_metric": self.episode_metric,
             "episode_length": episode_length,
         }

@@ -23,7 +23,6 @@ import inspect
 import json
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -31,10 +30,10 @@ import torch
 from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
-from orso_warp import rounds
 from orso_warp.arms import PPOConfig
 from orso_warp.env import EnvConfig, OrsoEnv
 from orso_warp.provenance import provenance
+from orso_warp.record import ArmChoice, resolve_arm
 from orso_warp.run_dir import RunDir, atomic_write_json
 from orso_warp.sim import load_mjcf, warp_device
 from orso_warp.task import Task, get_task
@@ -44,54 +43,6 @@ ONNX_OPSET = 18  # what rsl-rl's OnPolicyRunner.export_policy_to_onnx uses
 SUFFIX = {"onnx": ".onnx", "torchscript": ".pt"}
 Policy = Callable[[TensorDict], torch.Tensor]
 """obs TensorDict (num_envs rows) -> actions (num_envs, num_actions) on the obs' device."""
-
-
-@dataclass
-class ArmChoice:
-    """One trained arm of a run folder: where its checkpoint and reward code are."""
-
-    arm: int
-    round: int
-    name: str
-    checkpoint: Path
-    code: str
-
-    @property
-    def tag(self) -> str:
-        """File stem of its exports (and of its recorded episodes)."""
-        return f"arm{self.arm}_{self.name}" if self.round == 0 else f"round{self.round}_arm{self.arm}_{self.name}"
-
-
-def resolve_arm(rd: RunDir, arm: str | int = "best", round_index: int | None = None) -> ArmChoice:
-    """The arm ``record`` would replay: ``"best"`` is summary.json's best over every candidate set (its
-    copy under ``best/`` when the run kept one); an index is an arm of set ``round_index`` (default: the last)."""
-    if not rd.exists():
-        raise FileNotFoundError(f"{rd.path} is not a run folder (config.json missing)")
-    summary = json.loads(rd.summary.read_text()) if rd.summary.is_file() else None
-    best_ck = None
-    if arm == "best":
-        if summary is None:
-            raise FileNotFoundError(f"{rd.summary} missing: the run has not finished; pass --arm ID")
-        arm_id, round_index = int(summary["best_arm"]), int(summary.get("best_round", 0))
-        best_ck = summary.get("best_checkpoint")
-    else:
-        arm_id = int(arm)
-        if round_index is None and summary is not None:
-            round_index = int(summary.get("round", 0))
-        elif round_index is None:
-            round_index = int(torch.load(rd.state, weights_only=False).get("round", 0)) if rd.state.is_file() else 0
-    folder = rounds.candidates_dir(rd, round_index)
-    if not (folder / "validation.json").is_file():
-        raise FileNotFoundError(f"no candidate set for round {round_index}: {folder / 'validation.json'}")
-    names = json.loads((folder / "validation.json").read_text())["valid"]
-    if not 0 <= arm_id < len(names):
-        raise ValueError(f"arm {arm_id} out of range: round {round_index} has {len(names)} arms (0..{len(names) - 1})")
-    name = names[arm_id]
-    ckpt = rd.path / best_ck if best_ck and (rd.path / best_ck).is_file() else \
-        rounds.arm_checkpoint(rd, arm_id, name, round_index)
-    if not ckpt.is_file():
-        raise FileNotFoundError(f"no checkpoint for arm {arm_id} ({name}): {ckpt}")
-    return ArmChoice(arm_id, round_index, name, ckpt, (folder / f"{name}.py").read_text())
 
 
 def actor_from_checkpoint(ckpt: dict, ppo: PPOConfig, num_obs: int, num_actions: int) -> MLPModel:

@@ -1,4 +1,5 @@
-"""Reading orso-warp's MCAP files back: decoded messages per topic, and a structural check.
+"""Reading orso-warp's MCAP files back (tests, benchmarks, your own analysis): decoded messages per
+topic, metadata records, and a structural check.
 
 ``read_mcap`` decodes JSON channels to dicts and foxglove-sdk's protobuf messages with the
 FileDescriptorSet stored in each schema; ``validate_mcap`` checks CRCs, footer and summary statistics.
@@ -55,6 +56,12 @@ def read_mcap(path: Path) -> dict[str, list[tuple[int, Any]]]:
     return out
 
 
+def read_metadata(path: Path) -> dict[str, dict[str, str]]:
+    """{record name: metadata} of an MCAP file (an episode's task, arm, candidate code, config)."""
+    with open(path, "rb") as f:
+        return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+
+
 def validate_mcap(path: Path) -> dict[str, int]:
     """Check an MCAP file's structure and return {topic: message count}; raise ValueError if broken.
 
@@ -87,4 +94,4 @@ def validate_mcap(path: Path) -> dict[str, int]:
     return {channels[c]: k for c, k in counted.items()}
 
 
-__all__ = ["read_mcap", "validate_mcap"]
+__all__ = ["read_mcap", "read_metadata", "validate_mcap"]

@@ -20,6 +20,7 @@ Checkpointing is the composition of the parts' ``state_dict``s (``state_dict`` /
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -36,12 +37,14 @@ from orso_warp.candidates import RewardCandidate
 from orso_warp.collector import RolloutCollector
 from orso_warp.config import OrsoConfig
 from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
+from orso_warp.provenance import provenance
 from orso_warp.rounds import Rounds, arm_checkpoint
 from orso_warp.run_dir import RunDir, atomic_torch_save, atomic_write_json, json_safe
 from orso_warp.run_logger import RunLogger, human_normalised
 from orso_warp.selectors import Selector, make_selector, weighted_step_utility
 from orso_warp.slots import SlotAllocator
 from orso_warp.task import get_task
+from orso_warp.utility import MetricWindow
 
 log = logging.getLogger(__name__)
 
@@ -51,13 +54,14 @@ class Orso:
 
     def __init__(self, cfg: OrsoConfig, run_dir: RunDir | None = None, resuming: bool = False, start_round: int = 0):
         cfg.validate()
-        self.cfg = cfg
         self.task = get_task(cfg.task)
+        self.cfg = cfg = cfg.for_task(self.task)
         if run_dir is None:
             stamp = time.strftime("%Y%m%d-%H%M%S")
             name = cfg.baseline if cfg.baseline != "none" else f"{cfg.selector}-{cfg.mode}"
             run_dir = RunDir(Path(cfg.run_dir or f"runs/{self.task.name}-{name}-{stamp}"))
         self.rd = run_dir.create()
+        self._log_handler = _attach_run_log(self.rd)
         if not resuming:
             if self.rd.config.exists():
                 raise FileExistsError(f"{self.rd.path} already holds a run; use --resume or another --run-dir")
@@ -76,7 +80,9 @@ class Orso:
         self.K = len(cands)
         self.env = OrsoEnv(self.task, EnvConfig(num_envs=cfg.num_envs, device=cfg.device, seed=cfg.seed))
         self.device = self.env.device
-        self.arms = ArmSet(cands, self.device, cfg.metric_window, start_round)
+        if not resuming:
+            atomic_write_json(self.rd.provenance, provenance(str(self.device)))
+        self.arms = ArmSet(cands, self.device, self._new_window, start_round)
         self.bank = self._make_bank()
         self.selector = self._make_selector()
         self.slots = SlotAllocator(self.env, self.K, cfg.mode, cfg.num_blocks)
@@ -89,6 +95,11 @@ class Orso:
         self.total_env_steps = 0
         self.step_index = 0
         self.wall_time = 0.0
+
+    def _new_window(self) -> MetricWindow:
+        cfg = self.cfg
+        max_age = cfg.metric_max_age or math.ceil(self.task.episode_length / cfg.ppo.num_steps_per_env)
+        return MetricWindow(self.task.metric_reduction, cfg.metric_window, max_age)
 
     @property
     def round(self) -> int:
@@ -128,8 +139,15 @@ class Orso:
     def run(self) -> dict:
         from orso_warp.progress import RunProgress
 
-        with RunProgress(self, enabled=self.cfg.progress) as progress:
+        start, last_step_s = time.monotonic(), 0.0
+        limit = self.cfg.stop_after_s
+        with RunProgress(self, enabled=self.cfg.progress) as progress, self._logged_failure():
             while self.total_env_steps < self.budget_env_steps:
+                if limit is not None and time.monotonic() - start + 1.2 * last_step_s > limit:
+                    log.info("stopping before the %g s limit after step %d; resume with --resume %s", limit,
+                             self.step_index - 1, self.rd.path)
+                    return {"stopped": "time limit", "selection_steps": self.step_index,
+                            "env_steps": self.total_env_steps, "budget_env_steps": self.budget_env_steps}
                 reason = self.rounds.due(self)
                 if reason is not None:
                     self._new_round(reason)
@@ -138,7 +156,8 @@ class Orso:
                     break
                 t0 = time.perf_counter()
                 row = self.selection_step()
-                self.wall_time += time.perf_counter() - t0
+                last_step_s = time.perf_counter() - t0
+                self.wall_time += last_step_s
                 row["wall_time"] = self.wall_time
                 if self.rounds.pending_events:  # generation attempts made right before this step
                     row["generation"] = self.rounds.pending_events
@@ -155,23 +174,27 @@ class Orso:
         slices = self._allocate(blocks)
         active = [k for k, sl in enumerate(slices) if sl is not None]
         cs: dict[int, list[float]] = {k: [] for k in active}
+        unstable = dict.fromkeys(active, 0)
         losses: dict[int, dict[str, float]] = {}
         components: dict[int, dict[str, float]] = {}
         for _ in range(cfg.steps_per_selection):
             self.obs = self.collector.rollout(self.bank, self.obs, self.slots.slot_arm)
             losses = self.bank.update()
             self.total_env_steps += self.iter_env_steps
-            it = self.collector.host_stats(self.slots.slot_arm)  # one transfer per iteration
+            its = self.collector.host_stats()  # one transfer per iteration
             for k in active:
-                st, n_slots = stats[k], slices[k].stop - slices[k].start
+                st, it, n_slots = stats[k], its[k], slices[k].stop - slices[k].start
                 st.env_steps += n_slots * cfg.ppo.num_steps_per_env
                 st.iterations += n_slots / cfg.num_envs
-                value = st.window.cs(it.metric_sum[k], it.episodes[k], it.partial[k])
+                st.unstable += int(it.unstable)
+                unstable[k] += int(it.unstable)
+                value = st.window.cs(it)
                 cs[k].append(value)
                 st.curve.append((self.total_env_steps, value))
                 components[k] = self.arms.guards[k].pop_component_means()
-                if it.episodes[k] > 0:
-                    components[k]["episode_length"] = it.length_sum[k] / it.episodes[k]
+                if it.episodes > 0:
+                    components[k]["episode_length"] = it.length_sum / it.episodes
+                components[k]["unstable_worlds"] = it.unstable
                 self.log.iteration(k, st.name, self.total_env_steps, value, losses.get(k, {}), components[k])
             if self.arms.quarantine_failures(active):  # a failing reward's slots go back next step
                 break
@@ -196,6 +219,7 @@ class Orso:
             "utility": [utilities.get(k, None) for k in range(self.K)],
             "arm_env_steps": [a.env_steps for a in stats],
             "quarantined": [a.quarantined for a in stats],
+            "unstable": [unstable.get(k, 0) for k in range(self.K)],
             "selector": json_safe(self.selector.state()),
             "losses": {str(k): v for k, v in losses.items()},
             "components": {str(k): v for k, v in components.items()},
@@ -234,11 +258,16 @@ class Orso:
         self.selector = self._make_selector()
         self.obs = self.slots.clear()
 
-    def best_arm(self) -> int:
+    def best_arm(self) -> int | None:
+        """The current set's best arm; None when every arm is quarantined (there is no best)."""
+        live = [k for k, a in enumerate(self.arms.stats) if not a.quarantined]
+        if not live:
+            return None
         best = self.selector.best_arm()
-        if best is None:  # nothing finite yet: the arm with the highest last utility, else arm 0
-            finite = [(a.last_utility, k) for k, a in enumerate(self.arms.stats) if math.isfinite(a.last_utility)]
-            best = max(finite)[1] if finite else 0
+        if best is None:  # nothing finite yet: the live arm with the highest last utility, else the first
+            finite = [(a.last_utility, k) for k, a in enumerate(self.arms.stats)
+                      if k in live and math.isfinite(a.last_utility)]
+            best = max(finite)[1] if finite else live[0]
         return int(best)
 
     # -- checkpoints --------------------------------------------------------------------------------
@@ -311,7 +340,10 @@ class Orso:
     # -- the end ------------------------------------------------------------------------------------
     def finish(self) -> dict:
         best = self.rounds.best_overall(self)  # over every round; the current set's own best when rounds == 1
-        if best["round"] == self.round:
+        if best is None:
+            log.error("every arm was quarantined: no reward candidate to report (see summary.json arms)")
+            best = dict.fromkeys(("arm", "name", "round", "estimate", "checkpoint", "last_utility", "score_max"))
+        elif best["round"] == self.round:
             self.rounds.save_best(self, best)
         summary = {
             "task": self.task.name,
@@ -334,13 +366,15 @@ class Orso:
             "selection_steps": self.step_index,
             "arms": [
                 {"name": a.name, "pulls": a.pulls, "env_steps": a.env_steps, "last_utility": a.last_utility,
-                 "quarantined": a.quarantined}
+                 "quarantined": a.quarantined, "unstable_worlds": a.unstable}
                 for a in self.arms.stats
             ],
         }
+        if best["name"] is None:
+            summary["no_best"] = "every arm was quarantined"
         summary.update(human_normalised(summary["task_score"], self.cfg.human_run, self.cfg.sparse_run))
         self.log.finish(summary, self.arms.stats)
-        if self.cfg.record_episodes > 0:
+        if self.cfg.record_episodes > 0 and best["name"] is not None:
             from orso_warp.record import record_arm, record_checkpoint
 
             if best["round"] == self.round:
@@ -350,9 +384,33 @@ class Orso:
                                   seed=self.cfg.seed + 1)
         return summary
 
+    @contextlib.contextmanager
+    def _logged_failure(self):
+        """An exception inside the loop goes to RUN_DIR/run.log with its traceback, then on to the caller."""
+        try:
+            yield
+        except BaseException as e:
+            if not isinstance(e, (KeyboardInterrupt, SystemExit)):
+                log.exception("training failed in selection step %d (the checkpoint of step %d is kept)",
+                              self.step_index, self.step_index - 1)
+            raise
+
     def close(self) -> None:
         self.log.close()
+        logging.getLogger("orso_warp").removeHandler(self._log_handler)
+        self._log_handler.close()
         shutil.rmtree(self.rd.path / "validation" / "tmp", ignore_errors=True)
+
+
+def _attach_run_log(rd: RunDir) -> logging.Handler:
+    """Everything the package logs, tracebacks included, also goes to RUN_DIR/run.log."""
+    handler = logging.FileHandler(rd.log)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
+    logger = logging.getLogger("orso_warp")
+    logger.addHandler(handler)
+    if logger.getEffectiveLevel() > logging.INFO:
+        logger.setLevel(logging.INFO)
+    return handler
 
 
 __all__ = ["Orso", "OrsoConfig", "human_normalised"]

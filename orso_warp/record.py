@@ -8,10 +8,12 @@ at the end; each world plays one episode. Files: RUN_DIR/episodes/arm<k>_<name>_
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
+from orso_warp import rounds
 from orso_warp.arms import PPOConfig, StockArmBank
 from orso_warp.candidates import RewardCandidate, candidate_from_code
 from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
@@ -157,6 +159,56 @@ def _record_from_checkpoint(rd: RunDir, arm: int, round_index: int, cand, ckpt_p
                              device=device, seed=seed)
 
 
+@dataclass
+class ArmChoice:
+    """One trained arm of a run folder: where its checkpoint and reward code are."""
+
+    arm: int
+    round: int
+    name: str
+    checkpoint: Path
+    code: str
+
+    @property
+    def tag(self) -> str:
+        """File stem of its exports (and of its recorded episodes)."""
+        return f"arm{self.arm}_{self.name}" if self.round == 0 else f"round{self.round}_arm{self.arm}_{self.name}"
+
+
+def resolve_arm(rd: RunDir, arm: str | int = "best", round_index: int | None = None) -> ArmChoice:
+    """The arm ``record`` would replay: ``"best"`` is summary.json's best over every candidate set (its
+    copy under ``best/`` when the run kept one); an index is an arm of set ``round_index`` (default: the last)."""
+    if not rd.exists():
+        raise FileNotFoundError(f"{rd.path} is not a run folder (config.json missing)")
+    summary = json.loads(rd.summary.read_text()) if rd.summary.is_file() else None
+    best_ck = None
+    if arm == "best":
+        if summary is None:
+            raise FileNotFoundError(f"{rd.summary} missing: the run has not finished; pass --arm ID")
+        if summary.get("best_arm") is None:
+            raise ValueError(f"{rd.path} has no best arm ({summary.get('no_best', 'none was reported')}); pass --arm ID")
+        arm_id, round_index = int(summary["best_arm"]), int(summary.get("best_round", 0))
+        best_ck = summary.get("best_checkpoint")
+    else:
+        arm_id = int(arm)
+        if round_index is None and summary is not None:
+            round_index = int(summary.get("round", 0))
+        elif round_index is None:
+            round_index = int(torch.load(rd.state, weights_only=False)["rounds"]["round"]) if rd.state.is_file() else 0
+    folder = rounds.candidates_dir(rd, round_index)
+    if not (folder / "validation.json").is_file():
+        raise FileNotFoundError(f"no candidate set for round {round_index}: {folder / 'validation.json'}")
+    names = json.loads((folder / "validation.json").read_text())["valid"]
+    if not 0 <= arm_id < len(names):
+        raise ValueError(f"arm {arm_id} out of range: round {round_index} has {len(names)} arms (0..{len(names) - 1})")
+    name = names[arm_id]
+    ckpt = rd.path / best_ck if best_ck and (rd.path / best_ck).is_file() else \
+        rounds.arm_checkpoint(rd, arm_id, name, round_index)
+    if not ckpt.is_file():
+        raise FileNotFoundError(f"no checkpoint for arm {arm_id} ({name}): {ckpt}")
+    return ArmChoice(arm_id, round_index, name, ckpt, (folder / f"{name}.py").read_text())
+
+
 def record_run_dir(run_dir: str | Path, arm: str | int = "best", episodes: int = 1,
                    device: str | None = None, round_index: int | None = None) -> list[Path]:
     """``orso-warp record RUN_DIR``: rebuild an arm's policy from its rsl-rl checkpoint and record it.
@@ -164,39 +216,7 @@ def record_run_dir(run_dir: str | Path, arm: str | int = "best", episodes: int =
     ``arm="best"``: the run's overall best (``summary.json``; its copy under ``best/`` when the run has
     one). An arm index refers to candidate set ``round_index`` (default: the run's last one).
     """
-    from orso_warp import rounds
-
     rd = RunDir(run_dir)
-    if not rd.exists():
-        raise FileNotFoundError(f"{run_dir} is not a run folder (config.json missing)")
-    summary = json.loads(rd.summary.read_text()) if rd.summary.is_file() else None
-    if arm == "best":
-        if summary is None:
-            raise FileNotFoundError(f"{rd.summary} missing: the run has not finished; pass --arm ID")
-        arm_id = int(summary["best_arm"])
-        round_index = int(summary.get("best_round", 0))
-        best_ck = summary.get("best_checkpoint")
-    else:
-        arm_id = int(arm)
-        if round_index is None:
-            if summary is not None:
-                round_index = int(summary.get("round", 0))
-            elif rd.state.is_file():
-                round_index = int(torch.load(rd.state, weights_only=False)["rounds"]["round"])
-            else:
-                round_index = 0
-        best_ck = None
-    folder = rounds.candidates_dir(rd, round_index)
-    if not (folder / "validation.json").is_file():
-        raise FileNotFoundError(f"no candidate set for round {round_index}: {folder / 'validation.json'}")
-    names = json.loads((folder / "validation.json").read_text())["valid"]
-    if not 0 <= arm_id < len(names):
-        raise ValueError(f"arm {arm_id} out of range: round {round_index} has {len(names)} arms "
-                         f"(0..{len(names) - 1})")
-    name = names[arm_id]
-    ckpt_path = rd.path / best_ck if best_ck and (rd.path / best_ck).is_file() else \
-        rounds.arm_checkpoint(rd, arm_id, name, round_index)
-    if not ckpt_path.is_file():
-        raise FileNotFoundError(f"no checkpoint for arm {arm_id} ({name}): {ckpt_path}")
-    cand = candidate_from_code((folder / f"{name}.py").read_text(), name)
-    return _record_from_checkpoint(rd, arm_id, round_index, cand, ckpt_path, episodes, device, seed=0)
+    choice = resolve_arm(rd, arm, round_index)
+    cand = candidate_from_code(choice.code, choice.name)
+    return _record_from_checkpoint(rd, choice.arm, choice.round, cand, choice.checkpoint, episodes, device, seed=0)

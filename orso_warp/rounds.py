@@ -207,10 +207,11 @@ def build_parametric_set(
     return NewSet(valid, roles, rejected, codes, results, note)
 
 
-def build_llm_set(gen, k: int, best_code: str, feedback: str) -> NewSet:
+def build_llm_set(gen, k: int, best_code: str | None, feedback: str) -> NewSet:
     """``generate(k // 2)`` + ``generate(k - k // 2, feedback, base_code)`` on an ``LLMGenerator``
-    (which validates through the injected validator). Raises ``LLMError`` when the endpoint fails."""
-    n_scratch, n_best = _split(k)
+    (which validates through the injected validator); all k from scratch when there is no best code.
+    Raises ``LLMError`` when the endpoint fails."""
+    n_scratch, n_best = _split(k) if best_code is not None else (k, 0)
     out = NewSet([])
     for n, kwargs, role in ((n_scratch, {}, "scratch"),
                             (n_best, {"feedback": feedback, "base_code": best_code}, "around_best")):
@@ -296,12 +297,12 @@ class Rounds:
 
         r = self.round + 1
         self.generation_attempts += 1
-        best = self.best_overall(run)
+        best = self.best_overall(run)  # None: every arm so far was quarantined, the new set starts from scratch
         event = {"round": r, "step": run.step_index, "env_steps": run.total_env_steps, "trigger": reason,
                  "generator": run.cfg.generator,
-                 "best": {"name": best["name"], "round": best["round"], "estimate": best["estimate"]}}
-        log.info("round %d: trigger %s at step %d; generating %d %s candidates (best so far: %s, round %d)",
-                 r, reason, run.step_index, run.K, run.cfg.generator, best["name"], best["round"])
+                 "best": best and {"name": best["name"], "round": best["round"], "estimate": best["estimate"]}}
+        log.info("round %d: trigger %s at step %d; generating %d %s candidates (best so far: %s)", r, reason,
+                 run.step_index, run.K, run.cfg.generator, best and f"{best['name']}, round {best['round']}")
         t0 = time.perf_counter()
         try:
             new = self._generate(run, r, best)
@@ -310,11 +311,11 @@ class Rounds:
                 raise CandidateError(f"no valid candidate among {len(new.codes)} generated ({lines})")
         except Exception as e:  # an LLM outage or a bad set must not end a long run: keep the current set
             event |= {"status": "failed", "error": f"{type(e).__name__}: {e}", "seconds": time.perf_counter() - t0}
-            log.error("round %d: candidate generation failed (%s: %s); continuing with the current set "
-                      "(round %d)", r, type(e).__name__, e, self.round)
+            log.exception("round %d: candidate generation failed (%s: %s); continuing with the current set "
+                          "(round %d)", r, type(e).__name__, e, self.round)  # the traceback goes to run.log
             self._record(event)
             return None
-        if best["round"] == self.round:  # the best so far is an arm that is about to be replaced
+        if best is not None and best["round"] == self.round:  # the best so far is about to be replaced
             self.save_best(run, best)
         self.prev_best = best
         folder = candidates_dir(run.rd, r)
@@ -342,18 +343,23 @@ class Rounds:
                                  steps=cfg.validation_steps)
         if cfg.generator == "parametric":
             parent = None
-            if best.get("params"):
+            if best is not None and best.get("params"):
                 parent = Candidate(best["name"], best["code"], dict(best["params"]), "parametric")
             offset = r * 10 ** max(2, len(str(run.K - 1)))  # unique names across rounds: cartpole_p100, ...
             return build_parametric_set(run.task, run.K, cfg.seed + 1000 * r, parent, validate, offset)
         from orso_warp.generate.llm import LLMGenerator
 
         gen = LLMGenerator(run.task, cfg.llm, run.rd.path / "llm_log", validate)
+        if best is None:
+            return build_llm_set(gen, run.K, None, "")
         return build_llm_set(gen, run.K, best["code"], feedback_for(best, run.log.history))
 
-    def current_best(self, run) -> dict:
-        """The current set's best arm (the selector's, see ``Orso.best_arm``) as a best-so-far record."""
+    def current_best(self, run) -> dict | None:
+        """The current set's best arm (the selector's, see ``Orso.best_arm``) as a best-so-far record;
+        None when every arm of the set was quarantined."""
         k = run.best_arm()
+        if k is None:  # every arm of the set was quarantined
+            return None
         st = run.arms.stats[k]
         sel = run.selector.state()
         mean = float(sel["mean"][k]) if sel["count"][k] > 0 else -math.inf
@@ -368,13 +374,13 @@ class Rounds:
             "env_steps": st.env_steps, "checkpoint": None,
         }  # fmt: skip
 
-    def best_overall(self, run) -> dict:
+    def best_overall(self, run) -> dict | None:
         """Best arm over every round so far: the current set's best unless an earlier round's best
-        has a higher selector estimate (ties keep the earlier one)."""
+        has a higher selector estimate (ties keep the earlier one); None if there is none."""
         cur = self.current_best(run)
-        if self.prev_best is None or cur["estimate"] > self.prev_best["estimate"]:
-            return cur
-        return self.prev_best
+        if cur is None or (self.prev_best is not None and cur["estimate"] <= self.prev_best["estimate"]):
+            return self.prev_best
+        return cur
 
     def save_best(self, run, best: dict) -> None:
         """Copy a live arm's checkpoint and code to RUN_DIR/best/ (the record then points there)."""

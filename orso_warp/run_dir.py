@@ -9,6 +9,8 @@
       tb/                  TensorBoard logs
       timeline.mcap        the selection as MCAP for Foxglove
       summary.json, plot.png
+      provenance.json      commit, package versions, device and date the run started with
+      run.log              the package's log, tracebacks included
       episodes/*.mcap      recorded episodes of the best arm
 """
 
@@ -87,6 +89,8 @@ class RunDir:
         self.summary = self.path / "summary.json"
         self.plot = self.path / "plot.png"
         self.timeline = self.path / "timeline.mcap"
+        self.provenance = self.path / "provenance.json"
+        self.log = self.path / "run.log"
 
     def create(self) -> RunDir:
         for p in (self.path, self.candidates, self.arms):

@@ -97,6 +97,11 @@ class Task:
     needs_kinematics: bool = False
     """Refresh body poses (xpos, xquat) after every step; shipped tasks read qpos/qvel only."""
     default_num_envs: int = 4096
+    n_iters: int = 1000
+    """PPO iterations of one full training with ``default_num_envs`` worlds: what the task needs for the
+    human reward to reach a good policy (docs/results.md records the learning curves behind the figure)."""
+    ppo: dict[str, Any] = field(default_factory=dict)
+    """PPO settings this task needs other than PPOConfig's defaults (e.g. {"num_steps_per_env": 16})."""
 
     def __post_init__(self) -> None:
         self.mjcf = Path(self.mjcf)

@@ -17,8 +17,8 @@ from tensordict import TensorDict
 from orso_warp.arms import PPOConfig
 from orso_warp.cli import main
 from orso_warp.env import make_env
-from orso_warp.export import play
-from orso_warp.mcap_log import read_mcap, read_metadata, validate_mcap
+from orso_warp.export import export_run, play
+from orso_warp.mcap_read import read_mcap, read_metadata, validate_mcap
 from orso_warp.orso import Orso, OrsoConfig
 
 ATOL = RTOL = 1e-5  # float32: the same MLP, evaluated by torch, TorchScript or onnxruntime kernels
@@ -79,9 +79,16 @@ def test_export_json_describes_the_policy(trained):
     code = (rd / "candidates" / "human.py").read_text()
     assert meta["candidate"] == {"name": "human", "code_sha256": hashlib.sha256(code.encode()).hexdigest(), "code": code}
     assert meta["policy"]["arm"] == 0 and meta["policy"]["is_best"] and meta["policy"]["iterations"] == 3
-    # The run records no provenance of its own (yet): the export's, labelled as such.
-    assert meta["provenance_source"].startswith("export time")
+    # The run recorded its own provenance when it started: that is what the export carries.
+    assert meta["provenance_source"] == "run: provenance.json"
+    assert meta["provenance"] == json.loads((rd / "provenance.json").read_text())
     assert meta["provenance"]["versions"]["rsl-rl-lib"] and "commit" in meta["provenance"]
+    (rd / "provenance.json").rename(rd / "provenance.moved")  # a run folder from before provenance.json
+    try:
+        meta = json.loads(export_run(rd, "best", "torchscript")["json"].read_text())
+        assert meta["provenance_source"].startswith("export time")
+    finally:
+        (rd / "provenance.moved").rename(rd / "provenance.json")
 
 
 def test_play_on_the_exported_file_replays_record(trained, capsys):

@@ -21,7 +21,7 @@ from orso_warp.mcap_log import (
     write_episode,
     write_timeline,
 )
-from orso_warp.mcap_read import read_mcap, validate_mcap
+from orso_warp.mcap_read import read_mcap, read_metadata, validate_mcap
 
 ROOT = Path(__file__).resolve().parents[1]
 ANT_XML = ROOT / "envs" / "ant" / "ant.xml"
@@ -132,7 +132,6 @@ def test_episode_structure_schemas_and_counts(ant_episode):
     n = len(times)
     counts = validate_mcap(path)
     assert counts == {"/scene": 1, "/tf": n, "/action": n, "/reward": n, "/task_metric": n, "/events": n}
-    from mcap.reader import make_reader
 
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
@@ -202,12 +201,6 @@ def test_write_episode_rejects_bad_input(tmp_path):
 def selection_record(k: int) -> dict:
     return {"allocation": [k % 3, 1, 0], "estimates": [0.1 * k, 0.2, float(k)], "pulls": [k, 1, 0],
             "selector": {"name": "d3rb", "d_hat": [1.0, 2.0, 3.0], "balancing_potential": [k, k, k]}}
-
-
-def read_metadata(path: Path) -> dict[str, dict[str, str]]:
-    """{record name: metadata} of an MCAP file."""
-    with open(path, "rb") as f:
-        return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
 
 
 def test_timeline_rewrites_and_resumes(tmp_path):

@@ -21,6 +21,7 @@ from orso_warp.orso import Orso, OrsoConfig
 FIXTURES = Path(__file__).parent / "fixtures"
 FAILING = FIXTURES / "failing_rewards"
 SHIPPED = Path(__file__).parents[1] / "rewards" / "cartpole"
+DECOY = FIXTURES / "decoy_rewards" / "big_reward_decoy.py"
 
 
 def candidate_set(folder: Path, files: dict[str, Path]) -> Path:
@@ -33,12 +34,14 @@ def candidate_set(folder: Path, files: dict[str, Path]) -> Path:
 
 @pytest.fixture(scope="module")
 def planted(tmp_path_factory) -> Path:
-    """One good reward (the human-engineered one) among poor and adversarial shipped candidates."""
+    """One good reward (the human-engineered one) among poor and adversarial shipped candidates, and a
+    decoy whose own reward is by far the largest while its task metric is poor."""
     return candidate_set(tmp_path_factory.mktemp("planted"), {
         "good": SHIPPED / "human.py",
         "action_cost_only": SHIPPED / "action_cost_only.py",
         "fast_cart": SHIPPED / "fast_cart.py",
         "tilt_seeker": SHIPPED / "tilt_seeker.py",
+        "decoy": DECOY,
     })
 
 
@@ -68,18 +71,21 @@ def small_cfg(tmp_path: Path, name: str, **kw) -> OrsoConfig:
     return OrsoConfig(**(base | kw))
 
 
-@pytest.mark.parametrize("mode,bank", [("single", "stock"), ("split", "stock"), ("split", "batched")])
-def test_planted_cartpole_d3rb_finds_the_good_reward(tmp_path, planted, mode, bank):
-    """One good reward among poor and adversarial ones: D3RB ends on it and spends most compute on it
-    (the stacked bank too: the loop and the selector work unchanged on it)."""
-    cfg = small_cfg(tmp_path, mode, candidates=str(planted), mode=mode, num_blocks=4, bank=bank)
+@pytest.mark.parametrize("mode,bank,seed", [("single", "stock", 0), ("single", "stock", 1), ("split", "stock", 0),
+                                            ("split", "batched", 0)])
+def test_planted_cartpole_d3rb_finds_the_good_reward(tmp_path, planted, mode, bank, seed):
+    """One good reward among poor, adversarial and decoy ones: D3RB ends on it and spends most compute
+    on it (the stacked bank too: the loop and the selector work unchanged on it), on two seeds."""
+    cfg = small_cfg(tmp_path, mode, candidates=str(planted), mode=mode, num_blocks=5, bank=bank, seed=seed,
+                    num_envs=80)
     summary = Orso(cfg).run()
     assert summary["best_candidate"] == "good"
     pulls = {a["name"]: a["pulls"] for a in summary["arms"]}
     total = sum(pulls.values())
     assert pulls["good"] == max(pulls.values())
-    # Round robin alone would give each of the 4 arms 25%.
-    assert pulls["good"] / total >= (0.45 if mode == "single" else 0.6), pulls
+    # Round robin alone would give each of the 5 arms 20%; the decoy's large reward buys it nothing.
+    assert pulls["good"] / total >= (0.4 if mode == "single" else 0.5), pulls
+    assert pulls["decoy"] < pulls["good"] / 2, pulls
     steps = {a["name"]: a["env_steps"] for a in summary["arms"]}
     assert steps["good"] == max(steps.values())
     assert summary["env_steps"] == summary["budget_env_steps"]
@@ -96,7 +102,8 @@ def test_planted_cartpole_d3rb_finds_the_good_reward(tmp_path, planted, mode, ba
     # Run-folder outputs a user looks at.
     for f in ("config.json", "summary.json", "plot.png", "state.pt", "timeline.mcap"):
         assert (rd / f).is_file(), f
-    assert len(list((rd / "arms").glob("*.pt"))) == 4
+    assert len(list((rd / "arms").glob("*.pt"))) == 5
+    assert "unstable" in history[-1] and all(a["unstable_worlds"] == 0 for a in summary["arms"])
     assert list((rd / "tb").glob("events.out.tfevents.*"))
     counts = validate_mcap(rd / "timeline.mcap")
     assert counts["/selection"] == len(history)
@@ -122,6 +129,49 @@ def test_quarantine_and_rejection(tmp_path, failing):
     assert all(r["slots"][run.candidates.index(next(c for c in run.candidates if c.name == "good"))] == 64
                for r in history[3:])
     assert summary["env_steps"] == summary["budget_env_steps"]
+
+
+def test_every_arm_quarantined_reports_no_best(tmp_path):
+    """Candidates that pass validation and all fail in training: the run says so and names no best."""
+    files = {n: FAILING / f"{n}.py" for n in ("raises_in_training", "nan_in_training")}
+    cfg = small_cfg(tmp_path, "allq", candidates=str(candidate_set(tmp_path / "allq_set", files)), n_iters=12,
+                    record_episodes=1)
+    summary = Orso(cfg).run()
+    assert summary["best_candidate"] is None and summary["best_arm"] is None
+    assert summary["no_best"] == "every arm was quarantined"
+    assert all(a["quarantined"] for a in summary["arms"])
+    assert not (Path(cfg.run_dir) / "episodes").exists() and not (Path(cfg.run_dir) / "best").exists()
+
+
+def test_a_training_failure_is_one_line_with_the_traceback_in_run_log(tmp_path, variant, capsys):
+    """An error inside the loop (here a task whose termination breaks after a few steps) is not bad
+    input: the CLI names it, where its traceback is, and how to resume; run.log holds the traceback."""
+    calls = {"n": 0}
+    base = variant("cartpole").terminated
+
+    def breaks_later(env):
+        calls["n"] += 1
+        if calls["n"] > 40:
+            raise RuntimeError("task bug at step 41")
+        return base(env)
+
+    task = variant("cartpole", terminated=breaks_later)
+    from orso_warp.cli import main
+
+    run_dir = tmp_path / "fails"
+    with pytest.raises(SystemExit) as e:
+        main(["train", "--task", task.name, "--baseline", "human", "--num-envs", "16", "--n-iters", "10",
+              "--ppo.num-steps-per-env", "8", "--iters-per-step", "1", "--device", "cpu", "--no-progress",
+              "--record-episodes", "0", "--validation-envs", "4", "--validation-steps", "5", "--preset", "gpu",
+              "--run-dir", str(run_dir)])
+    assert e.value.code == 1
+    err = capsys.readouterr().err
+    assert "training failed in selection step" in err and "RuntimeError: task bug at step 41" in err
+    assert str(run_dir / "run.log") in err and f"orso-warp train --resume {run_dir}" in err
+    log = (run_dir / "run.log").read_text()
+    assert "Traceback" in log and "task bug at step 41" in log
+    with pytest.raises(RuntimeError, match="task bug"):  # --debug: the full traceback instead
+        main(["--debug", "train", "--resume", str(run_dir)])
 
 
 def test_all_invalid_candidates_is_a_clear_error(tmp_path):
@@ -166,7 +216,7 @@ def test_baselines_human_metric_and_naive(tmp_path, planted):
     ).run()
     # Eureka-style: each candidate in turn for a full training (3 iterations), budget 2 x 3 = 6.
     pulls = [a["pulls"] for a in naive["arms"]]
-    assert sorted(pulls, reverse=True) == [3, 3, 0, 0]
+    assert sorted(pulls, reverse=True) == [3, 3, 0, 0, 0]
     assert "human_normalised_score" in naive
     expected = (naive["task_score"] - metric["task_score"]) / abs(human["task_score"] - metric["task_score"])
     assert naive["human_normalised_score"] == pytest.approx(expected)
