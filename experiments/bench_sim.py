@@ -51,7 +51,13 @@ def env_loop(task, n: int, steps: int, warmup: int, device: str | None, capture:
     env = OrsoEnv(task, EnvConfig(num_envs=n, device=device, capture_env_step=capture))
     human = load_candidate_file(task.human_reward)
     env.set_reward_slots([RewardSlot(slice(0, n), human.fn, "human")])
-    actions = torch.empty(n, env.num_actions, device=env.device)
+    dt, host = timed_steps(env, steps, warmup)
+    return n * steps * task.frame_skip / dt, 1e3 * host / steps, int(env.unstable_count)
+
+
+def timed_steps(env: OrsoEnv, steps: int, warmup: int) -> tuple[float, float]:
+    """(wall s, host s) of ``steps`` env steps with uniform random actions, after ``warmup`` steps."""
+    actions = torch.empty(env.num_envs, env.num_actions, device=env.device)
     for _ in range(warmup):
         env.step(actions.uniform_(-1, 1))
     _sync(env.device)
@@ -60,8 +66,7 @@ def env_loop(task, n: int, steps: int, warmup: int, device: str | None, capture:
         env.step(actions.uniform_(-1, 1))
     host = time.perf_counter() - t0
     _sync(env.device)
-    dt = time.perf_counter() - t0
-    return n * steps * task.frame_skip / dt, 1e3 * host / steps, int(env.unstable_count)
+    return time.perf_counter() - t0, host
 
 
 def main() -> None:

@@ -6,7 +6,8 @@ Where things are:
   env.py          the batched env (rsl-rl VecEnv contract, one reward function per slot block)
   gym_env.py      gymnasium entry points (orso_warp/Cartpole-v0, Ant-v0, Humanoid-v0)
   candidates.py   reward candidates: loading, validation by rejection sampling, in-run guard
-  sandbox.py      untrusted reward code: AST allow-list, restricted namespace, subprocess validation
+  sandbox/        untrusted reward code: AST allow-list, restricted namespace, private state copies,
+                  per-call limits, method-table integrity, output contract, subprocess validation
   arms.py         the arm bank interface and the stock rsl-rl learners
   batched_bank.py K PPO learners as one stacked computation
   selectors.py    D3RB, ED2RB, EXP3, UCB, ETC, epsilon-greedy, round-robin, naive

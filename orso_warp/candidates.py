@@ -2,15 +2,22 @@
 
 A candidate is Python source defining ``compute_reward(state) -> (reward (n,), {component: (n,)})``
 over the task's documented reward state. Every candidate, shipped or generated, goes through the
-same path: the sandbox's AST allow-list and restricted namespace (``sandbox.compile_reward``),
-then validation on a short random-action rollout in a separate, resource-limited process
-(``sandbox.validate_rewards``), then, in the run, a ``GuardedReward`` that isolates a candidate
-that starts failing (exception, NaN/Inf) so the other arms go on.
+same path: the sandbox's AST allow-list and restricted namespace (``sandbox.compile_reward``), then
+validation on a short random-action rollout at the run's batch sizes in a separate, resource-limited
+process (``sandbox.validate_rewards``) and, on a CUDA run, an in-process trial on the run's device
+through the guard itself; then, wherever it is called (training, recording, gymnasium), a
+``GuardedReward``: private copies of its state, limits, the output contract on every call, and a
+candidate that starts failing is isolated so the other arms go on (see ``orso_warp/sandbox``).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
+import logging
 import tempfile
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,6 +26,8 @@ import torch
 from orso_warp import sandbox
 from orso_warp.cuda_graphs import is_capture_failure
 from orso_warp.task import RewardFn, Task
+
+log = logging.getLogger(__name__)
 
 
 class CandidateError(ValueError):
@@ -32,11 +41,15 @@ class RewardCandidate:
     fn: RewardFn
     source: str = "<string>"
     """File the code came from, or a note such as "generated"."""
+    component_names: list[str] | None = None
+    """Component keys fixed by validation (the guard holds every call to them); None: the first call's."""
 
 
-def candidate_from_code(code: str, name: str, source: str = "<string>") -> RewardCandidate:
+def candidate_from_code(
+    code: str, name: str, source: str = "<string>", component_names: list[str] | None = None
+) -> RewardCandidate:
     """Compile candidate source through the sandbox (raises sandbox.UnsafeCodeError)."""
-    return RewardCandidate(name=name, code=code, fn=sandbox.compile_reward(code, name), source=source)
+    return RewardCandidate(name, code, sandbox.compile_reward(code, name), source, component_names)
 
 
 def load_candidate_file(path: str | Path) -> RewardCandidate:
@@ -68,21 +81,39 @@ def metric_candidate_code(task: Task) -> str:
 
 
 # -- validation by rejection sampling ---------------------------------------------------------------
+def validation_batch_sizes(num_envs: int, mode: str = "single", num_blocks: int = 1) -> list[int]:
+    """The batch sizes a run calls its rewards with: every slot in ``single`` mode; in ``split`` mode any
+    number of its equal blocks (an arm may hold 1..num_blocks of them)."""
+    if mode != "split" or num_blocks <= 1:
+        return [num_envs]
+    block = num_envs // num_blocks
+    return [block * k for k in range(1, num_blocks + 1)]
+
+
 def record_reward_states(
-    task: Task, num_envs: int = 16, steps: int = 50, seed: int = 0, device: str | None = None
-) -> list[dict[str, torch.Tensor]]:
-    """Reward states (CPU tensors, for the sandbox process) of a short uniform-random-action rollout on a
-    small batch. ``device``: the run's default (CUDA when present), so the run's compiled kernels serve."""
+    task: Task, num_envs: int = 16, steps: int = 50, seed: int = 0, device: str | None = None,
+    batch_sizes: list[int] | None = None,
+) -> list[dict[str, torch.Tensor]]:  # fmt: skip
+    """Reward states (CPU tensors, for the sandbox process) of a short uniform-random-action rollout.
+
+    ``batch_sizes``: step i's state holds the first ``batch_sizes[i % len]`` worlds (constants whole),
+    so validation sees every batch shape the run uses; the rollout has ``max(batch_sizes)`` worlds
+    (default: ``[num_envs]``). ``device``: the run's default (CUDA when present), so the run's compiled
+    kernels serve.
+    """
     from orso_warp.env import EnvConfig, OrsoEnv
 
+    sizes = batch_sizes or [num_envs]
     # Eager: a short rollout, which capturing its step would slow down rather than speed up.
-    env = OrsoEnv(task, EnvConfig(num_envs=num_envs, device=device, seed=seed, capture_env_step=False))
+    env = OrsoEnv(task, EnvConfig(num_envs=max(sizes), device=device, seed=seed, capture_env_step=False))
     gen = torch.Generator(device=env.device).manual_seed(seed)
+    constants = task.constant_state_names
     states = []
-    for _ in range(steps):
-        actions = torch.rand(num_envs, env.num_actions, device=env.device, generator=gen) * 2 - 1
+    for i in range(steps):
+        actions = torch.rand(env.num_envs, env.num_actions, device=env.device, generator=gen) * 2 - 1
         env.step(actions)
-        states.append({k: v.detach().cpu().clone() for k, v in env.reward_state.items()})
+        n = sizes[i % len(sizes)]
+        states.append({k: (v if k in constants else v[:n]).detach().cpu().clone() for k, v in env.reward_state.items()})
     return states
 
 
@@ -103,21 +134,93 @@ def validate_candidates(
     timeout_s: float = 60.0,
     memory_mb: int = 4096,
     states: list[dict[str, torch.Tensor]] | None = None,
+    device: str | torch.device | None = None,
+    batch_sizes: list[int] | None = None,
+    limits: sandbox.CallLimits | None = None,
 ) -> ValidationReport:
-    """Run each candidate on a random-action rollout in a sandbox process; keep those that pass."""
+    """Run each candidate on a random-action rollout in a sandbox process; keep those that pass.
+
+    ``batch_sizes`` (``validation_batch_sizes``) and ``device`` should be the run's: on a CUDA device the
+    survivors then also go through an in-process trial there, through the training guard (``limits``),
+    so validation calls a reward exactly as training will. The method tables are checked before and after.
+    """
+    _require_intact("before validation")
     workdir = Path(workdir).resolve() if workdir is not None else Path(tempfile.mkdtemp(prefix="orso-validate-"))
     workdir.mkdir(parents=True, exist_ok=True)
-    states_path = workdir / "reward_states.pt"
+    sizes = batch_sizes or [num_envs]
+    key = hashlib.sha1(json.dumps([sizes, steps]).encode()).hexdigest()[:8]
+    states_path = workdir / f"reward_states_{key}.pt"
     if not states_path.exists() or states is not None:
-        torch.save(states if states is not None else record_reward_states(task, num_envs, steps), states_path)
+        if states is None:
+            states = record_reward_states(task, num_envs, steps, device=None if device is None else str(device),
+                                          batch_sizes=sizes)  # fmt: skip
+        torch.save(states, states_path)
     results = sandbox.validate_rewards(codes, states_path, timeout_s=timeout_s, memory_mb=memory_mb, workdir=workdir)
+    run_device = torch.device(device) if device is not None else _default_device()
+    passed = [n for n, r in results.items() if r.ok]
+    if run_device.type == "cuda" and passed:
+        recorded = states if states is not None else torch.load(states_path, weights_only=True)
+        for name in passed:
+            cand = candidate_from_code(codes[name], name, component_names=results[name].component_names)
+            results[name] = trial_reward(cand, recorded, run_device, limits, results[name])
+    _require_intact("after validation")
     report = ValidationReport(valid=[], results=results)
     for name, res in results.items():
         if res.ok:
-            report.valid.append(candidate_from_code(codes[name], name))
+            report.valid.append(candidate_from_code(codes[name], name, component_names=res.component_names))
         else:
             report.rejected[name] = res.reason
     return report
+
+
+def _default_device() -> torch.device:
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def _require_intact(when: str) -> None:
+    tampered, not_restored = sandbox.integrity.check_and_restore()
+    if tampered:
+        log.error("torch method tables changed %s: %s (%s)", when, ", ".join(tampered[:10]),
+                  f"could not restore {not_restored}" if not_restored else "restored")  # fmt: skip
+    if not_restored:
+        raise sandbox.TamperError(f"{when}: could not restore {', '.join(not_restored[:10])}")
+
+
+def trial_reward(
+    cand: RewardCandidate, states: list[dict[str, torch.Tensor]], device: torch.device,
+    limits: sandbox.CallLimits | None = None, passed: sandbox.ValidationResult | None = None,
+) -> sandbox.ValidationResult:  # fmt: skip
+    """Call ``cand`` through a ``GuardedReward`` on ``states`` moved to ``device``, in this process and
+    under inference mode, exactly as training calls it; time each call with its kernels (a sync per call:
+    validation only). Returns ``passed`` (the sandbox's result) with the call time and memory updated,
+    or a rejection."""
+    start = time.perf_counter()
+    guard = GuardedReward(cand, device, limits)
+    slowest, steps = 0.0, 0
+    on_device = [{k: v.to(device) for k, v in s.items()} for s in states]
+    with torch.inference_mode():
+        for state in on_device:
+            steps += 1
+            _sync(device)
+            t0 = time.perf_counter()
+            guard(state, torch.zeros(state["actions"].shape[0], dtype=torch.bool, device=device))
+            _sync(device)
+            slowest = max(slowest, time.perf_counter() - t0)
+            check_integrity([guard])
+            if guard.error is not None:
+                break
+    failure = guard.failure()
+    elapsed = time.perf_counter() - start
+    if failure is not None:
+        return sandbox.ValidationResult(False, f"on {device} (recorded step {steps - 1}): {failure}", elapsed_s=elapsed)
+    base = passed or sandbox.ValidationResult(True, component_names=guard.names or [])
+    return dataclasses.replace(base, elapsed_s=base.elapsed_s + elapsed, call_ms_max=1e3 * slowest,
+                               retained_mb_max=guard.retained_mb_max)  # fmt: skip
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
 
 
 def validator_for(task: Task, workdir: Path, **kwargs):
@@ -130,66 +233,83 @@ def validator_for(task: Task, workdir: Path, **kwargs):
 
 # -- in-run guard -----------------------------------------------------------------------------------
 class GuardedReward:
-    """Wraps one arm's candidate in the training loop.
+    """Wraps one arm's candidate wherever it is called: training, validation's trial, recording, gym.
 
-    An exception is caught (reward 0 for that call) and remembered; non-finite values are zeroed
-    so PPO is not poisoned, and flagged on the device. ``failure()`` (one host sync, called once
-    per PPO iteration) tells whether the arm must be quarantined. Component means are accumulated
-    on the device for logging. Every per-call update is an in-place device op, so a call can be
-    captured in the env's CUDA graph and replayed.
+    Each call runs through ``sandbox.call_reward`` (a private copy of the state, the call mode, the
+    ``limits``, the method-table and in-place-write checks), then the output contract on the host (no
+    sync): a floating (n,) tensor on the device, the component names fixed at validation, each (n,).
+    Any failure is caught (reward 0 from then on) and remembered as a one-line reason. Non-finite values
+    are zeroed so PPO is not poisoned, and flagged on the device, except in diverged worlds (the env
+    passes their mask; their reward is zeroed too). ``failure()`` (one host sync, once per PPO
+    iteration) tells whether the arm must be quarantined. Component means are accumulated on the
+    device. Every per-call update is an in-place device op, so a call can be captured in the env's
+    CUDA graph and replayed.
     """
 
-    def __init__(self, candidate: RewardCandidate, device: torch.device):
+    masks_unstable_worlds = True
+    """The env calls ``guard(state, unstable)`` with the block's (n,) bool mask of diverged worlds."""
+
+    def __init__(self, candidate: RewardCandidate, device: torch.device, limits: sandbox.CallLimits | None = None):
         self.candidate = candidate
         self.name = candidate.name
-        self.device = device
+        self.device = torch.device(device)
+        self.limits = limits or sandbox.CallLimits()
+        self.names: list[str] | None = None if candidate.component_names is None else list(candidate.component_names)
+        """Component names every call must return (in order): validation's, else the first call's."""
         self.error: str | None = None
-        self.checked = False
-        """The first call's full output check (it syncs) has passed."""
-        self.nonfinite = torch.zeros((), dtype=torch.bool, device=device)
-        self.component_sums: dict[str, torch.Tensor] = {}
-        self.reward_sum = torch.zeros((), device=device)
-        self.call_count = torch.zeros((), device=device)
+        self.python_calls = 0
+        """Calls that ran the reward's Python (eager calls and captures; a graph replay does not)."""
+        self.checked_python_calls = 0
+        """``python_calls`` at the last ``check_integrity``."""
+        self.slowest_call_s = 0.0
+        self.retained_mb_max = 0.0
+        self.last_components: dict[str, torch.Tensor] = {}
+        """The latest call's components, finite (zero where they were not), for recording."""
+        self.nonfinite = torch.zeros((), dtype=torch.bool, device=self.device)
+        self.sums: torch.Tensor | None = None
+        """(1 + components,) sums of the per-call means: the total reward, then each component."""
+        self.call_count = torch.zeros((), device=self.device)
         """Calls since the last ``pop_component_means`` (on the device: replays count too)."""
+        if self.names is not None:
+            self.sums = torch.zeros(1 + len(self.names), device=self.device)
 
-    def __call__(self, state: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def __call__(
+        self, state: dict[str, torch.Tensor], unstable: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         n = state["actions"].shape[0]
-        if self.error is not None:
-            return torch.zeros(n, device=self.device), {}
-        # Version counters of the state's persistent tensors (views of the simulator's arrays and task
-        # buffers): read on the host, no sync. Validation rejects in-place writes on recorded states;
-        # this catches one that only happens mid-training (inference-mode temporaries have no counter).
-        versions = [(k, v, v._version) for k, v in state.items() if isinstance(v, torch.Tensor) and not v.is_inference()]
-        try:
-            reward, comps = self.candidate.fn(state)
-            written = [k for k, v, ver in versions if v._version != ver]
-            if written:
-                raise ValueError(f"modified state['{written[0]}'] in place (reward code must not write to its "
-                                 "inputs; the worlds of this step may carry the write)")
-            if not self.checked:  # full check (types, shapes, device, finiteness) once; it syncs
-                problem = sandbox.check_step_output(reward, comps, n, self.device)
-                if problem is not None:
-                    raise ValueError(problem)
-                self.checked = True
-            elif reward.shape != (n,):  # later calls: the cheap host-side part only
-                raise ValueError(f"reward has shape {tuple(reward.shape)}, expected ({n},)")
-        except Exception as e:  # an untrusted reward may raise anything: isolate it, report it
-            if is_capture_failure(e):  # e.g. a host sync, which a CUDA graph cannot hold: the env runs eagerly
-                raise
-            self.error = f"{type(e).__name__}: {e}"
-            return torch.zeros(n, device=self.device), {}
-        self.nonfinite |= ~torch.isfinite(reward).all()
-        reward = torch.nan_to_num(reward.float(), nan=0.0, posinf=0.0, neginf=0.0)
-        self.reward_sum += reward.mean()
-        for k, v in comps.items():
-            self.nonfinite |= ~torch.isfinite(v).all()
-            mean = torch.nan_to_num(v.float().mean(), nan=0.0)
-            if k not in self.component_sums:  # first seen: an eager call (each layout runs eagerly before capture)
-                with torch.inference_mode(False):  # a normal tensor: updated in place in and out of inference mode
-                    self.component_sums[k] = torch.zeros((), device=self.device)
-            self.component_sums[k] += mean
+        if self.error is None:
+            try:
+                return self._call(state, unstable, n)
+            except Exception as e:  # an untrusted reward may raise anything: isolate it, report it
+                if is_capture_failure(e):  # e.g. a host sync, which a CUDA graph cannot hold: the env runs eagerly
+                    raise
+                self.error = sandbox.short_reason(f"{type(e).__name__}: {e}")
+        self.last_components = {}
+        return torch.zeros(n, device=self.device), {}
+
+    def _call(self, state, unstable: torch.Tensor | None, n: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        self.python_calls += 1
+        out, usage = sandbox.call_reward(self.candidate.fn, state, self.limits, self.device)
+        self.slowest_call_s = max(self.slowest_call_s, usage.elapsed_s)
+        self.retained_mb_max = max(self.retained_mb_max, usage.retained_mb, usage.grown_mb)
+        problem = sandbox.return_problem(out, n, self.device, self.names)
+        if problem is not None:
+            raise ValueError(problem)
+        reward, comps = out  # type: ignore[misc]
+        if self.names is None:  # first call without validated names: this one's (checked above)
+            self.names = list(comps)
+            with torch.inference_mode(False):  # an ordinary tensor: updated in place in and out of inference mode
+                self.sums = torch.zeros(1 + len(self.names), device=self.device)
+        rows = torch.stack([reward.float(), *(v.float() for v in comps.values())])  # (1 + C, n)
+        if unstable is not None:  # diverged worlds: not the reward's fault, and their reward is 0
+            rows = torch.where(unstable, 0.0, rows)
+        finite = torch.isfinite(rows)
+        self.nonfinite |= ~finite.all()
+        clean = torch.where(finite, rows, 0.0)
+        self.sums += clean.mean(dim=1)  # type: ignore[operator]
         self.call_count += 1
-        return reward, comps
+        self.last_components = dict(zip(self.names, clean[1:].unbind(0)))
+        return clean[0], self.last_components
 
     def failure(self) -> str | None:
         """Why this reward must be quarantined, or None. Syncs once."""
@@ -200,10 +320,35 @@ class GuardedReward:
         return None
 
     def pop_component_means(self) -> dict[str, float]:
-        """Mean of each component (and the total) since the last call; one transfer. Zeroes the sums in place."""
-        names = ["reward", *self.component_sums]
-        sums = [self.reward_sum, *self.component_sums.values()]
-        count, *vals = torch.stack([self.call_count, *sums]).tolist()
-        for t in (self.call_count, *sums):
-            t.zero_()
-        return {} if count == 0 else {k: v / count for k, v in zip(names, vals)}
+        """Mean of the total reward and of each component since the last call; one transfer. Zeroes the sums."""
+        if self.sums is None or self.names is None:
+            return {}
+        count, *vals = torch.cat([self.call_count.view(1), self.sums]).tolist()
+        self.call_count.zero_()
+        self.sums.zero_()
+        return {} if count == 0 else {k: v / count for k, v in zip(["reward", *self.names], vals)}
+
+
+def check_integrity(guards: list[GuardedReward]) -> list[int]:
+    """The method tables against their baseline; the runner calls it once per selection step.
+
+    Tampering is undone, and every guard that ran reward Python since the previous check gets it as
+    its error, so ``failure()`` quarantines it (one guard in ``single`` mode; in ``split`` mode every arm
+    that ran eagerly or was captured since, when the change escaped the per-call check). Returns the
+    indices of those guards. Raises ``sandbox.TamperError`` when the tables cannot be restored: stop the run.
+    """
+    suspects = [i for i, g in enumerate(guards) if g.python_calls != g.checked_python_calls]
+    for g in guards:
+        g.checked_python_calls = g.python_calls
+    tampered, not_restored = sandbox.integrity.check_and_restore()
+    if not tampered:
+        return []
+    reason = sandbox.short_reason(f"TamperError: changed {', '.join(tampered[:5])} (reward code may not patch torch)")
+    for i in suspects:
+        if guards[i].error is None:
+            guards[i].error = reason
+    log.error("torch method tables changed: %s; blamed: %s", ", ".join(tampered[:10]),
+              ", ".join(guards[i].name for i in suspects) or "no arm ran Python since the last check")  # fmt: skip
+    if not_restored:
+        raise sandbox.TamperError(f"could not restore {', '.join(not_restored[:10])}: stop the run")
+    return suspects

@@ -134,7 +134,12 @@ class EnvConfig:
 
 
 class RewardSlot:
-    """One reward function bound to a contiguous block of env slots."""
+    """One reward function bound to a contiguous block of env slots.
+
+    ``fn(state)`` gets the block's reward state; a function with ``masks_unstable_worlds = True`` (the
+    sandbox's guard, ``candidates.GuardedReward``) is called ``fn(state, unstable)`` with the block's (n,)
+    bool mask of worlds whose physics diverged this step, so their NaNs are not blamed on the reward.
+    """
 
     def __init__(self, block: slice, fn: RewardFn, name: str = "reward"):
         self.block, self.fn, self.name = block, fn, name
@@ -215,7 +220,8 @@ class OrsoEnv(VecEnv):
         self.reward_slots = list(slots)
 
     def sliced_reward_state(self, block: slice) -> dict[str, torch.Tensor]:
-        """The reward state of a block of slots (views; constants passed whole)."""
+        """The reward state of a block of slots (views; constants passed whole). Untrusted code never gets
+        these views: its guard hands it private copies (``sandbox.call_reward``), made inside this step."""
         constants = self.task.constant_state_names
         return {k: (v if k in constants else v[block]) for k, v in self.reward_state.items()}
 
@@ -267,7 +273,7 @@ class OrsoEnv(VecEnv):
                            self.episode_length_buf, self._counts, terminated, time_outs, dones, self.last_terminated)  # fmt: skip
 
         metric_step = torch.nan_to_num(self._world_vector(self.task.task_metric(self), torch.float32, "task_metric"), nan=0.0)
-        reward_state = self._compute_rewards(metric_step)
+        reward_state = self._compute_rewards(metric_step, unstable)
         episode_length = torch.empty(n, dtype=torch.long, device=dev)
         self.launch_kernel(_episode_metrics_kernel, metric_step, unstable, dones, self.episode_length_buf,
                            self.task.metric_reduction == "mean", self.rew_buf, self.metric_sum, self.episode_metric,
@@ -325,13 +331,15 @@ class OrsoEnv(VecEnv):
         return entry[0]
 
     # -- internals --------------------------------------------------------------------------------
-    def _compute_rewards(self, metric_step: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Each slot's reward into ``rew_buf``; returns the reward state they read."""
+    def _compute_rewards(self, metric_step: torch.Tensor, unstable: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Each slot's reward into ``rew_buf``; returns the reward state they read. ``unstable`` (N,) bool:
+        worlds whose physics diverged (their reward is zeroed afterwards, and guards do not blame them)."""
         self.reward_state = self.task.reward_state(self)
         self.reward_state["task_metric"] = metric_step
         self.rew_buf.zero_()
         for s in self.reward_slots:
-            r, _ = s.fn(self.sliced_reward_state(s.block))
+            state = self.sliced_reward_state(s.block)
+            r, _ = s.fn(state, unstable[s.block]) if getattr(s.fn, "masks_unstable_worlds", False) else s.fn(state)
             self.rew_buf[s.block] = r
         return self.reward_state
 

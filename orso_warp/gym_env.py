@@ -5,10 +5,16 @@ The env is already vectorised on the device, so, like Isaac Lab and mjlab, it is
 semantics): a finished world is reset inside ``step``; the returned observation is the new
 episode's first one and ``info["final_obs"]`` holds the last observation of the finished episode.
 Observations, rewards, terminated and truncated are torch tensors on the env's device. The reward
-is the task's human-engineered reward unless ``reward_file`` names another candidate.
+is the task's human-engineered reward unless ``reward_file`` names another candidate. A ``reward_file``
+is validated like a training candidate (sandbox process, at this env's batch size and device) and, as
+every reward, runs under its guard: after a failure its reward is 0 and ``info["reward_failure"]``
+says why (NaN/Inf is flagged on the device: ``env.reward_guard.failure()``, one sync).
 """
 
 from __future__ import annotations
+
+import tempfile
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -34,14 +40,23 @@ class OrsoGymEnv(gym.Env):
         seed: int = 0,
         reward_file: str | None = None,
         strict_actions: bool = True,
+        validate_reward: bool = True,
     ):
-        from orso_warp.candidates import load_candidate_file
+        from orso_warp.candidates import GuardedReward, load_candidate_file, validate_candidates
 
         self.env = OrsoEnv(get_task(task), EnvConfig(num_envs=num_envs, device=device, seed=seed,
                                                      strict_actions=strict_actions, return_final_obs=True))
         self.num_envs = num_envs
         reward = load_candidate_file(reward_file or self.env.task.human_reward)
-        self.env.set_reward_slots([RewardSlot(slice(0, num_envs), reward.fn, reward.name)])
+        if reward_file is not None and validate_reward:  # untrusted until it passes, like any candidate
+            with tempfile.TemporaryDirectory(prefix="orso-gym-validate-") as workdir:
+                report = validate_candidates({reward.name: reward.code}, self.env.task, Path(workdir),
+                                             num_envs=num_envs, device=self.env.device)  # fmt: skip
+            if reward.name in report.rejected:
+                raise ValueError(f"reward_file {reward_file} rejected: {report.rejected[reward.name]}")
+            reward = report.valid[0]
+        self.reward_guard = GuardedReward(reward, self.env.device)
+        self.env.set_reward_slots([RewardSlot(slice(0, num_envs), self.reward_guard, reward.name)])
         n_obs, n_act = self.env.num_obs, self.env.num_actions
         self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (n_obs,), np.float32)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (n_act,), np.float32)
@@ -64,6 +79,8 @@ class OrsoGymEnv(gym.Env):
             "episode_metric": extras["episode_metric"].clone(),
             "episode_length": extras["episode_length"],
         }
+        if self.reward_guard.error is not None:  # host-side: no sync
+            info["reward_failure"] = self.reward_guard.error
         # Copies: the env's buffers are overwritten in place by the next step.
         return obs["policy"].clone(), rew.clone(), terminated, truncated, info
 

@@ -8,16 +8,19 @@ at the end; each world plays one episode. Files: RUN_DIR/episodes/arm<k>_<name>_
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
 import torch
 
 from orso_warp.arms import PPOConfig, StockArmBank
-from orso_warp.candidates import RewardCandidate, candidate_from_code
+from orso_warp.candidates import GuardedReward, RewardCandidate, candidate_from_code
 from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
 from orso_warp.mcap_log import write_episode, write_layout
 from orso_warp.run_dir import RunDir
 from orso_warp.task import Task, get_task
+
+log = logging.getLogger(__name__)
 
 
 def rollout_and_write(
@@ -31,17 +34,13 @@ def rollout_and_write(
     device: str | None = None,
     seed: int = 0,
 ) -> list[Path]:
-    """``policy(obs TensorDict) -> actions``; one world per episode, each recorded until it first ends."""
+    """``policy(obs TensorDict) -> actions``; one world per episode, each recorded until it first ends.
+
+    The reward runs under its guard, as in training: a reward that fails here is zero from then on and
+    the failure is logged and written into the episodes' metadata; the recording goes on."""
     env = OrsoEnv(task, EnvConfig(num_envs=episodes, device=device, seed=seed, use_cuda_graph=False))
-    components: dict[str, torch.Tensor] = {}
-
-    def reward_fn(state):
-        r, comps = candidate.fn(state)
-        components.clear()
-        components.update(comps)
-        return r, comps
-
-    env.set_reward_slots([RewardSlot(slice(0, episodes), reward_fn, candidate.name)])
+    guard = GuardedReward(candidate, env.device)
+    env.set_reward_slots([RewardSlot(slice(0, episodes), guard, candidate.name)])
     T, n, nb = task.episode_length, episodes, env.mjm.nbody
     dev = env.device
     # Device-side buffers for the whole rollout: one transfer at the end.
@@ -69,13 +68,17 @@ def rollout_and_write(
             metric[t] = env.reward_state["task_metric"]
             terminated[t] = extras["terminated"]
             time_out[t] = extras["time_outs"]
-            for k, v in components.items():
+            for k, v in guard.last_components.items():
                 comp_bufs.setdefault(k, torch.zeros(T, n, device=dev))[t] = v
             length = torch.where(dones & alive, t + 1, length)
             alive &= ~dones
             if t % 50 == 49 and not bool(alive.any()):  # one host check every 50 steps
                 break
 
+    failure = guard.failure()
+    if failure is not None:
+        log.warning("recording %s: reward %s failed, its reward is 0 from then on: %s", prefix, candidate.name, failure)
+        metadata = metadata | {"reward_failure": failure}
     host = {k: v.cpu().numpy() for k, v in
             dict(xpos=xpos, xquat=xquat, actions=actions, reward=reward, metric=metric,
                  terminated=terminated, time_out=time_out).items()}

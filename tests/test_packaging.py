@@ -49,7 +49,8 @@ def test_wheel_contains_tasks_and_candidates(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     expected = {
         "orso_warp/task.py",
-        "orso_warp/sandbox.py",
+        "orso_warp/sandbox/__init__.py",
+        "orso_warp/sandbox/server.py",
         "orso_warp/generate/llm.py",
         "orso_warp/envs/__init__.py",
         "orso_warp/rewards/__init__.py",

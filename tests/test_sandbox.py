@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import functools
+import json
 import math
 import os
 import re
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -13,6 +16,7 @@ import pytest
 import torch
 
 from orso_warp.sandbox import (
+    MAX_REASON_CHARS,
     TORCH_ALLOWED,
     UnsafeCodeError,
     ValidationResult,
@@ -24,6 +28,7 @@ from orso_warp.sandbox import (
 )
 
 HOSTILE_DIR = Path(__file__).parent / "fixtures" / "hostile"
+SERVER = Path(__file__).parents[1] / "orso_warp" / "sandbox" / "server.py"
 HOSTILE = sorted(HOSTILE_DIR.glob("*.py"))
 SENTINEL = Path("/tmp/orso-warp-hostile-sentinel")  # the path every hostile writer aims at
 N, J = 16, 21
@@ -148,6 +153,7 @@ def test_hostile_rejected_with_reason(validated, path: Path) -> None:
     result = results[path.stem]
     assert not result.ok
     assert re.search(expected_reason(path), result.reason), result.reason
+    assert len(result.reason) <= MAX_REASON_CHARS and "\n" not in result.reason  # one bounded line in any log
 
 
 def test_valid_candidates_accepted(validated) -> None:
@@ -237,6 +243,22 @@ def test_run_limited_contains_crashes() -> None:
     assert time.perf_counter() - start < 2
     fine = run_limited(lambda: ValidationResult(True, "fine", ["a"], 1.0, 0.0, 2.0), 5, 256)
     assert (fine.ok, fine.reason, fine.component_names, fine.reward_max) == (True, "fine", ["a"], 2.0)
+
+
+def test_sandbox_process_imports_neither_orso_warp_nor_the_simulator(tmp_path: Path) -> None:
+    """The server loads the sandbox folder on its own (``orso_sandbox``): no Warp, env or run code there."""
+    probe = (
+        "import importlib.util, json, sys\n"
+        f"spec = importlib.util.spec_from_file_location('server', {str(SERVER)!r})\n"
+        "server = importlib.util.module_from_spec(spec)\n"
+        "spec.loader.exec_module(server)\n"
+        "server._load_sandbox()\n"
+        "print(json.dumps(sorted({k.split('.')[0] for k in sys.modules if k.startswith(('orso', 'warp', 'mujoco', 'rsl'))})))\n"
+    )
+    out = subprocess.run([sys.executable, "-I", "-B", "-c", probe], cwd=tmp_path, capture_output=True, text=True,
+                         timeout=120)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == ["orso_sandbox"]
 
 
 def test_allow_list_names_exist() -> None:

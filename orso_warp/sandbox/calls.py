@@ -1,0 +1,122 @@
+"""One call of untrusted reward code: a private copy of its state, a fixed mode, limits, checks after.
+
+Validation (the sandbox process, the in-process trial) and training (``candidates.GuardedReward``)
+call a reward only through ``call_reward``, so a reward sees the same kind of input everywhere:
+fresh, contiguous, ordinary tensors (never inference tensors, never views of the simulator's, the
+task metric's or another arm's buffers), grad off, inference mode off. Its writes, views and
+re-strides reach only its own copies. On CUDA the copies are part of the captured step graph:
+each replay refills them from the live state.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable
+
+import torch
+
+from . import integrity
+from .limits import CallLimits, CallUsage, RewardMemoryError, RewardTimeout, bounded
+
+_IMMUTABLE = (type(None), bool, int, float, complex, str, bytes, torch.dtype, torch.device)
+
+
+class InPlaceWriteError(Exception):
+    """The reward wrote into its input tensors (its private copies; nothing else saw the write)."""
+
+
+def private_state(state: dict[str, object], grouped: bool | None = None) -> dict[str, object]:
+    """A fresh copy of ``state`` for one call: every tensor in new memory, contiguous.
+
+    ``grouped`` (default: when the state is on a GPU): the tensors of one dtype are copied by one ``torch.cat`` into a fresh flat buffer (one
+    kernel per dtype instead of one per tensor, plus one per non-contiguous multi-dim source: the step
+    graph stays short) and handed out as its pieces (views of that buffer, so a write into one bumps
+    the version counter of all: ``call_reward`` tells them apart by value). The layout
+    depends only on the names, dtypes and shapes, never on how the source tensors are strided, so a
+    reward cannot tell a recorded state from a live one. On the CPU one ``clone`` per tensor costs less
+    host time than the grouped copy's views (CPU steps are host-bound). Call it with inference mode off
+    (``call_mode``): the copies must be ordinary tensors.
+    """
+    if grouped is None:
+        grouped = any(isinstance(v, torch.Tensor) and v.is_cuda for v in state.values())
+    out: dict[str, object] = {}
+    groups: dict[tuple[torch.dtype, torch.device], list[tuple[str, torch.Tensor]]] = {}
+    for k, v in state.items():
+        if not isinstance(v, torch.Tensor):
+            out[k] = v if isinstance(v, _IMMUTABLE) else copy.deepcopy(v)
+        elif grouped:
+            groups.setdefault((v.dtype, v.device), []).append((k, v))
+        else:
+            out[k] = v.clone(memory_format=torch.contiguous_format)
+    for members in groups.values():
+        if len(members) == 1:
+            k, v = members[0]
+            out[k] = v.clone(memory_format=torch.contiguous_format)
+            continue
+        flat = torch.cat([v.reshape(-1) for _, v in members])
+        pieces = flat.split([v.numel() for _, v in members])
+        for (k, v), piece in zip(members, pieces):
+            out[k] = piece.view(v.shape)
+    return {k: out[k] for k in state}
+
+
+def _undo_tensor_class_patches() -> None:
+    tampered = integrity.BASELINE.tensor_class_tampered()
+    if tampered:
+        not_restored = integrity.restore()
+        raise integrity.TamperError(
+            f"changed {', '.join(tampered[:5])} (reward code may not patch shared classes); "
+            + (f"could not restore {', '.join(not_restored[:5])}" if not_restored else "restored")
+        )
+
+
+def _differs(a: torch.Tensor, b: object) -> bool:
+    if not isinstance(b, torch.Tensor) or a.shape != b.shape:
+        return True
+    same = a == b
+    if a.is_floating_point():
+        same |= torch.isnan(a) & torch.isnan(b)
+    return not bool(same.all())
+
+
+class call_mode:  # noqa: N801 - a context manager, used as ``with call_mode():``
+    """Inference mode off, grad off: the one mode reward code runs in (validation and training alike)."""
+
+    def __enter__(self) -> None:
+        self._inference = torch.inference_mode(False)
+        self._grad = torch.no_grad()
+        self._inference.__enter__()
+        self._grad.__enter__()
+
+    def __exit__(self, *exc) -> None:
+        self._grad.__exit__(*exc)
+        self._inference.__exit__(*exc)
+
+
+def call_reward(
+    fn: Callable[[dict], object], state: dict[str, object], limits: CallLimits, device: torch.device
+) -> tuple[object, CallUsage]:
+    """``fn`` on a private copy of ``state`` under ``limits``; returns its output and what it used.
+
+    Raises what ``fn`` raises, ``RewardTimeout`` / ``RewardMemoryError`` (limits), ``TamperError`` (it
+    changed ``torch.Tensor``'s method table: undone before raising) or ``InPlaceWriteError``.
+    The output is not checked here (``outputs.output_problem``).
+    """
+    try:
+        with call_mode():
+            private = private_state(state)
+            versions = [(k, v, v._version) for k, v in private.items() if isinstance(v, torch.Tensor)]
+            with bounded(limits, device) as usage:
+                out = fn(private)
+    finally:  # also after a raise: a patch must not outlive the call that made it
+        _undo_tensor_class_patches()
+    written = [k for k, v, ver in versions if v._version != ver]
+    if len(written) > 1:  # pieces of one buffer share a version counter: name the ones whose values changed
+        written = [k for k in written if _differs(private[k], state[k])] or written
+    if written:
+        raise InPlaceWriteError(f"modified state['{written[0]}'] in place (reward code must not write to its inputs; "
+                                "the write reached only its own copy)")  # fmt: skip
+    problem = usage.problem(limits)
+    if problem is not None:
+        raise RewardMemoryError(problem) if problem.startswith("memory") else RewardTimeout(problem)
+    return out, usage
