@@ -7,8 +7,8 @@ names of ``torch``, ``torch.nn.functional``, ``torch.linalg``, ``torch.special``
 ``builtins`` (identity of each value), every attribute of ``torch.Tensor`` (the one mutable class a
 reward reaches), and the code and defaults of the Python functions among them.
 
-``tensor_class_tampered`` (~5 us) runs after every eager reward call, so the offender is known;
-``check`` (~0.5 ms) runs before and after validation and once per selection step. ``restore``
+``tensor_class_tampered`` (a few us) runs after every eager reward call, so the offender is known;
+``check`` (~1 ms) runs before and after validation and once per selection step. ``restore``
 puts the baseline back; what it cannot put back is returned (then stop the run).
 Names that appear on a module later (a submodule imported lazily) are not tampering; names that
 appear on ``torch.Tensor`` are (an added attribute can shadow a method of its base class).
@@ -123,7 +123,7 @@ BASELINE = Baseline()
 
 
 def check() -> list[str]:
-    """Tampered names since import (empty when intact). ~0.5 ms: once per selection step."""
+    """Tampered names since import (empty when intact). ~1 ms: once per selection step."""
     return BASELINE.check()
 
 

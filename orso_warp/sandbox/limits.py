@@ -138,6 +138,8 @@ def _memory_bound(memory_mb: int, device: torch.device, usage: CallUsage) -> Ite
     before = data_bytes()
     soft, hard = resource.getrlimit(resource.RLIMIT_DATA)
     limit = before + int(memory_mb * mb)
+    if hard != resource.RLIM_INFINITY:
+        limit = min(limit, hard)
     lowered = soft == resource.RLIM_INFINITY or limit < soft
     if lowered:  # host memory, on a CUDA run too: a reward's CPU tensors (torch.zeros(n) without device=)
         resource.setrlimit(resource.RLIMIT_DATA, (limit, hard))
