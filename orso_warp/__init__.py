@@ -7,7 +7,8 @@ Where things are:
   locomotion.py     the run-forward recipe the ant and humanoid share
   gym_env.py        gymnasium entry points (orso_warp/Cartpole-v0, Ant-v0, Humanoid-v0)
   candidates.py     reward candidates: loading, validation by rejection sampling, in-run guard
-  sandbox.py        untrusted reward code: AST allow-list, restricted namespace, subprocess validation
+  sandbox/          untrusted reward code: AST allow-list, restricted namespace, private state copies,
+                    per-call limits, method-table integrity, output contract, subprocess validation
   arms.py           the arm bank interface and the stock rsl-rl learners
   batched_bank.py   K PPO learners as one stacked computation (stacked_models, slot_storage, stacked_ppo)
   selectors.py      D3RB, ED2RB, EXP3, UCB, ETC, epsilon-greedy, round-robin, naive
