@@ -26,6 +26,7 @@ from orso_warp.candidates import (
     candidate_from_code,
     metric_candidate_code,
     validate_candidates,
+    validation_batch_sizes,
 )
 from orso_warp.config import OrsoConfig
 from orso_warp.run_dir import RunDir, atomic_write_json
@@ -126,6 +127,13 @@ def pad(cands: list[RewardCandidate], num_arms: int) -> list[RewardCandidate]:
     return cands + [RewardCandidate(f"unused{k}", "", zero, UNUSED) for k in range(len(cands), num_arms)]
 
 
+def validation_args(cfg: OrsoConfig, rd: RunDir) -> dict:
+    """How a run validates a candidate set: at the batch sizes and on the device it will train with, so
+    validation calls a reward exactly as training will (``candidates.validate_candidates``)."""
+    return {"workdir": rd.path / "validation", "num_envs": cfg.validation_envs, "steps": cfg.validation_steps,
+            "device": cfg.device, "batch_sizes": validation_batch_sizes(cfg.num_envs, cfg.mode, cfg.num_blocks)}
+
+
 def load_first_set(cfg: OrsoConfig, task: Task, rd: RunDir, resuming: bool) -> list[RewardCandidate]:
     """Round 0: read the candidate set, validate every candidate by rejection sampling, keep the valid
     ones (a new run copies them and every rejection's reason into the run folder)."""
@@ -145,8 +153,7 @@ def load_first_set(cfg: OrsoConfig, task: Task, rd: RunDir, resuming: bool) -> l
         codes = {p.stem: p.read_text() for p in candidate_files(folder)}
         if (folder / "candidates.json").is_file():  # generator manifest: params for rounds
             shutil.copyfile(folder / "candidates.json", rd.candidates / "candidates.json")
-    report = validate_candidates(codes, task, workdir=rd.path / "validation", num_envs=cfg.validation_envs,
-                                 steps=cfg.validation_steps)
+    report = validate_candidates(codes, task, **validation_args(cfg, rd))
     if not resuming:
         for name, code in codes.items():
             sub = rd.candidates if name not in report.rejected else rd.candidates / "rejected"
@@ -170,4 +177,4 @@ def load_round(rd: RunDir, r: int) -> list[RewardCandidate]:
     return pad(cands, int(info["num_arms"]))
 
 
-__all__ = ["UNUSED", "ArmSet", "ArmStats", "load_first_set", "load_round", "pad"]
+__all__ = ["UNUSED", "ArmSet", "ArmStats", "load_first_set", "load_round", "pad", "validation_args"]

@@ -31,9 +31,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from orso_warp import sandbox
 from orso_warp.arm_set import ArmSet, load_first_set, load_round
 from orso_warp.arms import ArmBank, StockArmBank
-from orso_warp.candidates import RewardCandidate
+from orso_warp.candidates import RewardCandidate, check_integrity
 from orso_warp.collector import RolloutCollector
 from orso_warp.config import OrsoConfig
 from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
@@ -155,7 +156,11 @@ class Orso:
                     log.error("every arm is quarantined; stopping")
                     break
                 t0 = time.perf_counter()
-                row = self.selection_step()
+                try:
+                    row = self.selection_step()
+                except sandbox.TamperError as e:  # torch itself could not be restored: nothing can be trusted
+                    log.error("stopping: %s (the checkpoint of step %d is kept)", e, self.step_index - 1)
+                    break
                 last_step_s = time.perf_counter() - t0
                 self.wall_time += last_step_s
                 row["wall_time"] = self.wall_time
@@ -196,6 +201,7 @@ class Orso:
                     components[k]["episode_length"] = it.length_sum / it.episodes
                 components[k]["unstable_worlds"] = it.unstable
                 self.log.iteration(k, st.name, self.total_env_steps, value, losses.get(k, {}), components[k])
+            check_integrity(self.arms.guards)  # torch's method tables: a patch is undone, its arm blamed
             if self.arms.quarantine_failures(active):  # a failing reward's slots go back next step
                 break
 

@@ -336,11 +336,12 @@ class Rounds:
         self.pending_events.append(event)
 
     def _generate(self, run, r: int, best: dict) -> NewSet:
+        from orso_warp.arm_set import validation_args
         from orso_warp.candidates import validator_for
 
         cfg = run.cfg
-        validate = validator_for(run.task, run.rd.path / "validation", num_envs=cfg.validation_envs,
-                                 steps=cfg.validation_steps)
+        args = validation_args(cfg, run.rd)
+        validate = validator_for(run.task, args.pop("workdir"), **args)
         if cfg.generator == "parametric":
             parent = None
             if best is not None and best.get("params"):

@@ -309,7 +309,7 @@ def test_gym_reward_file_is_validated_at_its_batch_size() -> None:
     """The failing-in-training fixture passes validation at 16 envs; at the env's own 32 it does not."""
     import gymnasium
 
-    path = Path(__file__).parent / "fixtures" / "failing_rewards" / "raises_in_training.py"
+    path = Path(__file__).parent / "fixtures" / "failing_rewards" / "breaks_on_large_batches.py"
     with pytest.raises(ValueError, match="rejected: raised RuntimeError: boom"):
         gymnasium.make("orso_warp/Cartpole-v0", num_envs=32, device="cpu", reward_file=str(path))
 

@@ -117,6 +117,7 @@ def test_quarantine_and_rejection(tmp_path, failing):
     assert "no_such_state" in validation["rejected"]["raises_always"]
     assert "NaN" in validation["rejected"]["nan_always"]
     assert sorted(validation["valid"]) == ["good", "nan_in_training", "raises_in_training"]
+    assert "large batches" in validation["rejected"]["breaks_on_large_batches"]  # validated at the run's size
     assert (run.rd.candidates / "rejected" / "raises_always.py").is_file()
     summary = run.run()
     arms = {a["name"]: a for a in summary["arms"]}
