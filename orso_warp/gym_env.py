@@ -17,7 +17,7 @@ import torch
 from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
 from orso_warp.task import get_task
 
-GYM_IDS = {"orso_warp/Cartpole-v0": "cartpole", "orso_warp/Ant-v0": "ant", "orso_warp/Humanoid-v0": "humanoid"}
+GYM_IDS = {"orso_warp/Cartpole-v0": "cartpole", "orso_warp/Ant-v0": "ant", "orso_warp/Humanoid-v0": "humanoid", "orso_warp/BallBalance-v0": "ballbalance", "orso_warp/AllegroHand-v0": "allegro_hand", "orso_warp/ShadowHand-v0": "shadow_hand", "orso_warp/FrankaCabinet-v0": "franka_cabinet"}
 
 
 class OrsoGymEnv(gym.Env):

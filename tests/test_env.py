@@ -300,7 +300,9 @@ def test_nonfinite_actions_lenient_are_zeroed_and_counted(env_factory):
     assert torch.allclose(env.sim.ctrl, env.actions * env.action_scale)
 
 
-@pytest.mark.parametrize("task_name", ["cartpole", "ant", "humanoid"])
+@pytest.mark.parametrize(
+    "task_name", ["cartpole", "ant", "humanoid", "ballbalance", "allegro_hand", "shadow_hand", "franka_cabinet"]
+)
 def test_env_step_has_no_host_round_trips(env_factory, task_name):
     """The hot loop stays on the device: a whole env step (physics, observations, task metric, human
     reward, termination, masked auto-reset) makes no host sync and no host-to-device copy."""

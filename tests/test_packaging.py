@@ -54,7 +54,8 @@ def test_wheel_contains_tasks_and_candidates(wheel):
         "orso_warp/envs/__init__.py",
         "orso_warp/rewards/__init__.py",
     }
-    for task in ("cartpole", "ant", "humanoid"):
+    expected.add("orso_warp/envs/shadow_hand/LICENSE.md")  # a copied model's license travels with it
+    for task in ("cartpole", "ant", "humanoid", "ballbalance", "allegro_hand", "shadow_hand", "franka_cabinet"):
         expected |= {f"orso_warp/envs/{task}/task.py", f"orso_warp/envs/{task}/{task}.xml",
                      f"orso_warp/rewards/{task}/human.py"}
         for f in (ROOT / "rewards" / task).glob("*.py"):
@@ -95,5 +96,5 @@ def test_installed_copy_finds_its_shipped_files(wheel, tmp_path):
     assert Path(out["package"]).resolve().is_relative_to(site.resolve()), out  # not the checkout
     assert Path(out["xml"]).resolve().is_relative_to(site.resolve()) and out["xml_exists"], out
     assert Path(out["cartpole_mjcf"]).resolve().is_relative_to(site.resolve()), out
-    assert out["tasks"] == ["ant", "cartpole", "humanoid"]
+    assert out["tasks"] == ["allegro_hand", "ant", "ballbalance", "cartpole", "franka_cabinet", "humanoid", "shadow_hand"]
     assert out["human"] == "human" and out["obs"] == [2, 4]

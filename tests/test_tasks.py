@@ -13,7 +13,7 @@ from conftest import zeros_action
 from orso_warp.candidates import load_candidate_file
 from orso_warp.task import Task, get_task, register_task, shipped_path, shipped_task_names
 
-SHIPPED = ["cartpole", "ant", "humanoid"]
+SHIPPED = ["cartpole", "ant", "humanoid", "ballbalance", "allegro_hand", "shadow_hand", "franka_cabinet"]
 
 
 def _doc_shape(doc: str, n: int) -> tuple[int, ...]:
