@@ -16,7 +16,7 @@
      Per-world sizes: nconmax = 32 contacts, njmax = 160 constraint rows (4 pyramidal rows per contact,
      up to 16 joint-limit rows). Measured in 64-world rollouts of 100 steps (random, random-walk and
      open/close-the-hand actions): at most 17 contacts and 70 rows in a world, so about 2x headroom for
-     a policy that grasps the cube with every link; tests/test_new_tasks.py checks no world overflows. -->
+     a policy that grasps the cube with every link; tests/test_isaac_tasks.py checks no world overflows. -->
 <mujoco model="allegro_hand">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.005" integrator="implicitfast" solver="Newton" iterations="6" ls_iterations="10" cone="pyramidal"/>

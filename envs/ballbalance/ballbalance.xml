@@ -2,13 +2,14 @@
      actuated telescopic legs (a 3-RPS parallel platform) keeps a ball on its top.
      Each leg is a passive base hinge (tilting in its radial plane) and an actuated slide; its tip is
      joined to the tray (a free body) by a connect equality (a ball joint), closing three loops:
-     12 DoF - 9 equality rows = the 3 DoF the three leg servos drive (height, roll, pitch).
+     the platform's 12 DoF - 9 equality rows = the 3 DoF the three leg servos drive (height, roll, pitch).
      MuJoCo-Warp settings: Euler integrator, timestep 5 ms, Newton solver with 4 iterations and
      8 line-search iterations, pyramidal cones.
-     Contacts: only the ball collides (with the tray; the floor is visual), so a world has at most
-     1 contact (2 while the ball rests on the tray's rim edge). Per world: nconmax = 8,
-     njmax = 48 (9 equality rows + 6 joint-limit rows + 4 pyramidal rows per contact, with margin);
-     random-action rollouts (tests/test_new_tasks.py) stay within both. -->
+     Contacts: only the ball collides (with the tray; the floor is visual), so a world has 1 contact
+     (2 while the ball rolls over the tray's rim). Per world: nconmax = 8, njmax = 48 (9 equality rows,
+     up to 6 joint-limit rows, 4 pyramidal rows per contact). Measured: at most 2 contacts and 13 rows
+     in a world in 64-world rollouts of 300 steps (random, random-walk and constant-push actions);
+     tests/test_isaac_tasks.py checks no world overflows. -->
 <mujoco model="ballbalance">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.005" integrator="Euler" solver="Newton" iterations="4" ls_iterations="8" cone="pyramidal"/>

@@ -17,7 +17,10 @@
      drawer (the slide joint and its range hold the drawer). Capsules against boxes, capsules and the
      plane give at most 2 contacts a pair.
      Per-world sizes: nconmax = 16 contacts, njmax = 80 constraint rows (4 pyramidal rows per contact,
-     up to 10 joint-limit rows). MEASURED -->
+     up to 10 joint-limit rows). Measured: at most 5 contacts and 16 rows in a world in 64-world
+     rollouts of 150-300 steps (random, random-walk and constant-push actions), 2 contacts while the
+     gripper pulls the handle; the sizes leave room for several links pressed against the cabinet at
+     once; tests/test_isaac_tasks.py checks no world overflows. -->
 <mujoco model="franka_cabinet">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.005" integrator="implicitfast" solver="Newton" iterations="4" ls_iterations="8" cone="pyramidal"/>

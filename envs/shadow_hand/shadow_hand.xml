@@ -21,7 +21,7 @@
      Per-world sizes: nconmax = 40 contacts, njmax = 180 constraint rows (4 pyramidal rows per contact,
      4 equality rows, up to 24 joint-limit rows). Measured in 64-world rollouts of 100 steps (random,
      random-walk and open/close-the-hand actions): at most 21 contacts and 89 rows in a world, so about 2x
-     headroom for a policy that grasps the cube with every link; tests/test_new_tasks.py checks no world
+     headroom for a policy that grasps the cube with every link; tests/test_isaac_tasks.py checks no world
      overflows. -->
 <mujoco model="shadow_hand">
   <compiler angle="radian" autolimits="true"/>
