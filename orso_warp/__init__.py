@@ -9,7 +9,7 @@ Where things are:
   sandbox.py      untrusted reward code: AST allow-list, restricted namespace, subprocess validation
   arms.py         the arm bank interface and the stock rsl-rl learners
   batched_bank.py K PPO learners as one stacked computation
-  selectors.py    D3RB, ED2RB, EXP3, UCB, ETC, epsilon-greedy, round-robin, naive
+  selectors/      D3RB, ED2RB, EXP3, UCB, ETC, epsilon-greedy, round-robin, naive
   orso.py         the ORSO loop: budget, selection steps, slot allocation, utilities, resume
   run_dir.py      the run folder: config, history, checkpoints, summary, plot
   mcap_log.py     episodes and the selection timeline as MCAP for Foxglove

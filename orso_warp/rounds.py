@@ -13,17 +13,21 @@ Triggers (checked in this order; the first that holds starts a new set):
     Some arm's policy has had a full training: ``ArmStats.iterations >= n_iters``. (Selector
     ``naive``, Eureka-style: every live arm has had its full training.)
 ``"regret"``
-    Only from round 1 on. Let the *best-so-far* be the best arm of the earlier rounds (by selector
-    estimate, see ``Orso.best_overall``), ``b = (b_1, ..., b_L)`` its learning curve (the finite
-    per-selection-step utilities, wacs, it received) and ``ms = max(b)``. For a live arm i of the
-    current round with finite step utilities ``u_1..u_n`` (``n = n_i >= 1``) define its regret
-    against that curve, step for step from the start of training (the curve held at its last value
-    past its end)::
+    Only from round 1 on; the paper's test (orso.md), per PPO iteration. Let the *best-so-far* be the
+    best arm of the earlier rounds (``Orso.best_overall``), ``b = (b_1, ..., b_L)`` its learning
+    curve (the finite per-iteration task-metric values cs_j it had) and ``ms = max(b)``. For a live
+    arm i of the current set with finite per-iteration values ``cs_1..cs_n`` (``n = n_i >= 1``, the
+    iterations it trained; NaN/inf entries are skipped) define its regret against that curve,
+    iteration for iteration from the start of training (the curve held at its last value past its
+    end)::
 
-        R_i = sum_{t=1..n} (b_min(t, L) - u_t)
+        R_i = sum_{j=1..n} (b_min(j, L) - cs_j)
 
     The trigger fires when there is at least one live arm and *every* live arm has ``n_i >= 1``,
-    ``R_i > |ms| * sqrt(n_i)`` and ``max_t u_t <= ms`` (none beats the best-so-far max score).
+    ``R_i > |ms| * sqrt(n_i)`` and ``max_j cs_j <= ms`` (none beats the best-so-far max score).
+    For ms >= 0 this is the paper's ``ms * sqrt(n_i)``; |ms| keeps the threshold positive on
+    metrics that are negative (a distance to minimise), where ms * sqrt(n_i) <= 0 would fire on any
+    arm that merely trails. In split mode j counts the iterations in which the arm had slots.
 ``"all_quarantined"``
     Every arm of the current set was quarantined (its reward code failed in training).
 
@@ -77,42 +81,61 @@ def manifest_entry(folder: Path, name: str) -> dict | None:
 # -- triggers -----------------------------------------------------------------------------------------
 
 
+def _finite(values: Sequence[float]) -> list[float]:
+    """The finite entries of a curve, in order."""
+    return [float(v) for v in values if v is not None and math.isfinite(v)]
+
+
 def regret(curve: Sequence[float], best_curve: Sequence[float]) -> float:
-    """R = sum_t (b_min(t, L) - u_t) over the arm's steps (see the module docstring)."""
-    last = len(best_curve) - 1
-    return float(sum(best_curve[min(t, last)] - u for t, u in enumerate(curve)))
+    """R = sum_j (b_min(j, L) - cs_j) over the arm's finite per-iteration values (module docstring)."""
+    cs, b = _finite(curve), _finite(best_curve)
+    last = len(b) - 1
+    return float(sum(b[min(j, last)] - u for j, u in enumerate(cs)))
 
 
 def regret_trigger(curves: Sequence[Sequence[float]], best_curve: Sequence[float]) -> bool:
     """The paper's test: every live arm's regret against ``best_curve`` exceeds |ms| sqrt(n_i) and
-    none beats ms = max(best_curve). ``curves``: the finite step utilities of every live arm."""
-    if not best_curve or not curves:
+    none beats ms = max(best_curve). ``curves``: each live arm's per-iteration task-metric values."""
+    b = _finite(best_curve)
+    if not b or not curves:
         return False
-    ms = max(best_curve)
-    for u in curves:
-        if len(u) == 0 or max(u) > ms:
+    ms = max(b)
+    for curve in curves:
+        cs = _finite(curve)
+        if not cs or max(cs) > ms:
             return False
-        if regret(u, best_curve) <= abs(ms) * math.sqrt(len(u)):
+        if regret(cs, b) <= abs(ms) * math.sqrt(len(cs)):
             return False
     return True
 
 
-def round_trigger(arms: Sequence, n_iters: int, best_utilities: Sequence[float] | None,
+def round_trigger(curves: Sequence[Sequence[float]], iterations: Sequence[float], quarantined: Sequence[bool],
+                  n_iters: int | None = None, best_curve: Sequence[float] | None = None,
                   every_arm: bool = False) -> str | None:
     """Why the current candidate set is done ("n_iters", "regret", "all_quarantined"), or None.
 
-    ``arms``: the current set's ``ArmStats`` (``iterations``, ``quarantined``, ``utilities``);
-    ``best_utilities``: the step utilities of the best arm of the earlier rounds (None in round 0);
+    Per arm of the current set, in arm order: ``curves[k]`` its per-iteration task-metric values
+    (``ArmStats.curve``'s values), ``iterations[k]`` its PPO iterations in full-batch units
+    (``ArmStats.iterations``), ``quarantined[k]`` whether its reward was quarantined.
+    ``best_curve``: the per-iteration curve of the best arm of the earlier rounds (None in round 0);
     ``every_arm``: "n_iters" needs every live arm at n_iters, not just one (the naive selector).
     """
-    live = [a for a in arms if not a.quarantined]
+    if n_iters is None:
+        # Transitional: the loop before the runner split calls round_trigger(arms, n_iters, best
+        # step utilities, every_arm=...); it keeps its per-step test until it passes the arguments
+        # above. Remove this branch once no caller passes ArmStats.
+        arms, n_iters, best_steps = curves, int(iterations), quarantined  # type: ignore[assignment]
+        return round_trigger([a.utilities for a in arms], [a.iterations for a in arms],
+                             [bool(a.quarantined) for a in arms], n_iters, best_steps, every_arm)
+    if not (len(curves) == len(iterations) == len(quarantined)):
+        raise ValueError("curves, iterations and quarantined need one entry per arm")
+    live = [k for k, q in enumerate(quarantined) if not q]
     if not live:
         return "all_quarantined"
-    if every_arm and all(a.iterations >= n_iters for a in live):
+    done = [iterations[k] >= n_iters for k in (live if every_arm else range(len(curves)))]
+    if all(done) if every_arm else any(done):
         return "n_iters"
-    if not every_arm and any(a.iterations >= n_iters for a in arms):
-        return "n_iters"
-    if best_utilities and regret_trigger([a.utilities for a in live], best_utilities):
+    if best_curve and regret_trigger([curves[k] for k in live], best_curve):
         return "regret"
     return None
 

@@ -201,12 +201,15 @@ def test_reset_arm_is_a_new_learner(bank_cls):
 def test_regret_trigger_on_synthetic_curves():
     best = [1.0, 2.0, 3.0, 4.0, 5.0]  # ms = 5
     assert rounds.regret([0.0] * 4, best) == 10.0
+    assert rounds.regret([0.0, math.nan, 0.0, 0.0, 0.0], best) == 10.0  # NaN iterations skipped
+    assert rounds.regret([0.0] * 4, [1.0, math.nan, 2.0, 3.0, 4.0, 5.0]) == 10.0
     assert not rounds.regret_trigger([[0.0] * 4], best)  # R = 10 == 5 sqrt(4): not above
     assert rounds.regret_trigger([[0.0] * 5], best)  # R = 15 > 5 sqrt(5)
     assert rounds.regret_trigger([[0.0] * 5, [0.5] * 5], best)  # R = 12.5 > 11.2
     assert not rounds.regret_trigger([[0.0] * 5, list(best)], best)  # one arm tracks the best: R = 0
     assert not rounds.regret_trigger([[0.0] * 5, [0.0, 0.0, 5.5]], best)  # one beats ms
     assert not rounds.regret_trigger([[0.0] * 5, []], best)  # an untried arm: no evidence yet
+    assert not rounds.regret_trigger([[0.0] * 5, [math.nan] * 3], best)  # nor one with only NaN
     assert not rounds.regret_trigger([], best) and not rounds.regret_trigger([[0.0] * 9], [])
     # past its end the best curve is held at its last value
     assert rounds.regret([0.0] * 4, [1.0, 2.0]) == 7.0
@@ -215,19 +218,50 @@ def test_regret_trigger_on_synthetic_curves():
     assert rounds.regret_trigger([[-10.0, -10.0]], [-3.0, -2.0])  # R = 15 > 2 sqrt(2)
     assert not rounds.regret_trigger([[-3.0, -2.5]], [-3.0, -2.0])  # R = 0.5 < 2 sqrt(2)
 
+
+def test_regret_trigger_is_per_iteration():
+    # 12 PPO iterations = 3 selection steps of N = 4. Per iteration (the paper): R = 12 * 2 = 24 >
+    # 4 sqrt(12) = 13.9. The same curves as per-step wacs, [2, 2, 2] against [4, 4, 4]: R = 6 <
+    # 4 sqrt(3) = 6.9, so a per-step test (sqrt(N) stricter) would still wait.
+    assert rounds.regret_trigger([[2.0] * 12], [4.0] * 12)
+    assert not rounds.regret_trigger([[2.0] * 3], [4.0] * 3)
+
+
+def test_round_trigger_plain_arguments():
+    best = [1.0, 2.0, 3.0, 4.0, 5.0]
+    z5 = [0.0] * 5
+
+    def trig(curves, iterations, quarantined=None, best_curve=None, every_arm=False):
+        q = quarantined or [False] * len(curves)
+        return rounds.round_trigger(curves, iterations, q, n_iters=2, best_curve=best_curve, every_arm=every_arm)
+
+    assert trig([[], []], [1, 2]) == "n_iters"
+    assert trig([z5, z5], [1, 1]) is None  # round 0: no regret test
+    assert trig([z5, z5], [1, 1], best_curve=best) == "regret"
+    # a quarantined arm is not live: it neither blocks nor counts (but its iterations do for n_iters)
+    assert trig([z5, [9.0]], [1, 1], [False, True], best) == "regret"
+    assert trig([z5, [9.0]], [1, 3], [False, True], best) == "n_iters"
+    assert trig([z5, [5.5]], [1, 1], best_curve=best) is None
+    assert trig([[], []], [0, 0], [True, True], best) == "all_quarantined"
+    # the naive (Eureka-style) selector: the set is done when every live arm had its full training
+    assert trig([[], []], [2, 1], every_arm=True) is None
+    assert trig([[], [], []], [2, 3, 0], [False, False, True], every_arm=True) == "n_iters"
+    with pytest.raises(ValueError, match="one entry per arm"):
+        rounds.round_trigger([z5], [1, 1], [False], n_iters=2)
+
+
+def test_round_trigger_transitional_armstats_call():
+    """The loop before the runner split passes (arms, n_iters, best step utilities): same answers."""
+    best = [1.0, 2.0, 3.0, 4.0, 5.0]
+
     def arm(iterations=0.0, utilities=(), quarantined=None):
         return SimpleNamespace(iterations=iterations, utilities=list(utilities), quarantined=quarantined)
 
-    assert rounds.round_trigger([arm(1), arm(2)], n_iters=2, best_utilities=None) == "n_iters"
-    assert rounds.round_trigger([arm(1, [0.0] * 5), arm(1, [0.0] * 5)], 2, None) is None  # round 0: no regret test
+    assert rounds.round_trigger([arm(1), arm(2)], 2, None) == "n_iters"
     assert rounds.round_trigger([arm(1, [0.0] * 5), arm(1, [0.0] * 5)], 2, best) == "regret"
-    # a quarantined arm is not live: it neither blocks nor counts
     assert rounds.round_trigger([arm(1, [0.0] * 5), arm(1, [9.0], "boom")], 2, best) == "regret"
-    assert rounds.round_trigger([arm(1, [0.0] * 5), arm(1, [5.5])], 2, best) is None
     assert rounds.round_trigger([arm(0, [], "boom"), arm(0, [], "nan")], 2, best) == "all_quarantined"
-    # the naive (Eureka-style) selector: the set is done when every live arm had its full training
     assert rounds.round_trigger([arm(2), arm(1)], 2, None, every_arm=True) is None
-    assert rounds.round_trigger([arm(2), arm(3), arm(0, [], "boom")], 2, None, every_arm=True) == "n_iters"
 
 
 def test_component_stats_and_feedback():

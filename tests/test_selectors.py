@@ -17,6 +17,7 @@ from orso_warp.selectors import (
     OPTIMISTIC_INIT,
     SELECTORS,
     UCB,
+    BalancingConfig,
     EpsilonGreedy,
     Naive,
     RoundRobin,
@@ -27,6 +28,8 @@ from orso_warp.selectors import (
 
 ALL = sorted(SELECTORS)
 NON_NAIVE = [n for n in ALL if n != "naive"]
+PAPER = {"scale": "absolute", "c": 1.0, "d_min": 1.0}
+"""The paper's D3RB/ED2RB constants, in metric units (the hand-computed rule tests use them)."""
 
 
 def width(n: int, k: int, delta: float = 0.1) -> float:
@@ -62,7 +65,7 @@ def test_weighted_step_utility_hand_computed() -> None:
 
 
 def test_d3rb_width_doubling_and_phi_hand_computed() -> None:
-    sel = D3RB(2, seed=0)
+    sel = D3RB(2, seed=0, **PAPER)
     b2 = width(2, 2)
     assert b2 == pytest.approx(1.146564, abs=1e-6)  # sqrt(ln(2 ln 2 / 0.1) / 2)
     sel.update(0, 10.0)
@@ -86,7 +89,7 @@ def test_d3rb_width_doubling_and_phi_hand_computed() -> None:
 
 
 def test_d3rb_no_doubling_when_gap_is_within_widths() -> None:
-    sel = D3RB(2, seed=0)
+    sel = D3RB(2, seed=0, **PAPER)
     for u0, u1 in [(1.0, 0.0), (1.0, 0.0)]:
         sel.update(0, u0)
         sel.update(1, u1)
@@ -95,7 +98,7 @@ def test_d3rb_no_doubling_when_gap_is_within_widths() -> None:
 
 
 def test_d3rb_skips_test_while_any_arm_has_fewer_than_two_values() -> None:
-    sel = D3RB(3, seed=0, c=0.1)
+    sel = D3RB(3, seed=0, **PAPER | {"c": 0.1})
     for arm, u in [(0, 100.0), (0, 100.0), (1, 0.0), (2, 50.0), (2, 50.0)]:
         sel.update(arm, u)
     assert sel.state()["d"] == [1.0, 1.0, 1.0]  # arm 2 is far below arm 0, but arm 1 has n = 1
@@ -104,7 +107,7 @@ def test_d3rb_skips_test_while_any_arm_has_fewer_than_two_values() -> None:
 
 
 def test_d3rb_larger_c_prevents_doubling() -> None:
-    sel = D3RB(2, seed=0, c=10.0)
+    sel = D3RB(2, seed=0, **PAPER | {"c": 10.0})
     for _ in range(2):
         sel.update(0, 10.0)
         sel.update(1, 0.0)
@@ -123,7 +126,7 @@ def test_d3rb_tie_break_is_random() -> None:
 
 
 def test_ed2rb_hand_computed() -> None:
-    sel = ED2RB(2, seed=0)
+    sel = ED2RB(2, seed=0, **PAPER)
     b2 = width(2, 2)
     sel.update(0, 10.0)  # first pull: d = d_min, phi = 1*sqrt(1) unclipped
     assert sel.state()["phi"] == pytest.approx([1.0, 0.0])
@@ -139,11 +142,119 @@ def test_ed2rb_hand_computed() -> None:
     assert sel.select() == 0
 
 
+# --- the metric unit: relative constants --------------------------------------------------------------
+
+
+def test_metric_scale_rules() -> None:
+    sel = D3RB(3)
+    assert sel.metric_scale() == (0.0, 1.0)  # nothing seen: any unit gives the same decisions
+    sel.update(0, 5.0)
+    sel.update(1, math.nan)
+    assert sel.metric_scale() == (5.0, 1.0)  # one distinct value: every mean is the same
+    sel.update(1, 2.0)
+    sel.update(2, 4.0)
+    assert sel.metric_scale() == (2.0, 3.0)  # observed range of finite utilities
+    sel.update(2, -math.inf)  # a crash is not a metric value
+    assert sel.metric_scale() == (2.0, 3.0) and sel.state()["unit"] == 3.0
+    declared = D3RB(3, metric_range=(0, 500))
+    declared.update(0, 7.0)
+    declared.update(1, 9.0)
+    assert declared.metric_scale() == (0.0, 500.0)  # the task's range wins over the observed one
+    assert D3RB(3, scale="absolute", metric_range=(0, 500)).metric_scale() == (0.0, 1.0)
+    assert ETC(3, metric_range=(0, 500)).metric_scale() == (0.0, 1.0)  # no constant to scale
+    for bad in [(1.0, 1.0), (2.0, 1.0), (0.0, math.inf), (math.nan, 1.0)]:
+        with pytest.raises(ValueError, match="metric_range"):
+            D3RB(3, metric_range=bad)
+
+
+def test_d3rb_relative_hand_computed() -> None:
+    # Arms 0 and 1 alternate with utilities 1 and 0 (times m, plus o): the unit is s = m, so with
+    # the defaults c = 0.3, d_min = 1 arm 1 is doubled when 1/sqrt(n) + 2 c b_n < 1, first at n = 5.
+    c = BalancingConfig().c
+    assert (c, BalancingConfig().d_min, BalancingConfig().scale) == (0.3, 1.0, "relative")
+    first = next(n for n in range(2, 20) if 1 / math.sqrt(n) + 2 * c * width(n, 2) < 1)
+    assert first == 5
+    for m, o in [(1.0, 0.0), (500.0, 3.0), (0.01, -1.0)]:
+        sel = D3RB(2, seed=0)
+        for n in range(1, 7):
+            sel.update(0, m + o)
+            sel.update(1, o)
+            assert sel.state()["d"] == ([1.0, 2.0] if n >= first else [1.0, 1.0]), (m, n)
+    # the same rule with the paper's absolute constants and c = 0.3 on the unscaled utilities
+    ab = D3RB(2, seed=0, scale="absolute", c=0.3, d_min=1.0)
+    for _ in range(first):
+        ab.update(0, 1.0)
+        ab.update(1, 0.0)
+    assert ab.state()["d"] == [1.0, 2.0]
+
+
+def test_ed2rb_relative_hand_computed() -> None:
+    # utilities 10, 0, 10, 0: s = 10; d_1 = max(d_min, sqrt 2 ((10 - c s b2) - (0 + c s b2)) / s)
+    sel = ED2RB(2, seed=0)
+    c, b2 = sel.cfg.c, width(2, 2)
+    assert (c, sel.cfg.d_min) == (0.03, 1.0)
+    for _ in range(2):
+        sel.update(0, 10.0)
+        sel.update(1, 0.0)
+    d1 = math.sqrt(2) * (10 - 2 * c * 10 * b2) / 10
+    st = sel.state()
+    assert st["d"] == pytest.approx([1.0, d1]) and d1 > 1
+    assert st["phi"] == pytest.approx([math.sqrt(2), min(d1 * math.sqrt(2), 2.0)])
+
+
+def test_ucb_relative_bonus_is_in_range_units() -> None:
+    # UCB1 with alpha = 1 on utilities of range 10 decides as absolute alpha = 1 on utilities / 10.
+    seq = [(0, 1.0), (1, 0.0), (0, 1.0), (0, 1.0), (1, 1.0)]
+    rel, ab = UCB(2, seed=0), UCB(2, seed=0, scale="absolute")
+    for arm, u in seq:
+        rel.update(arm, 10 * u + 4)
+        ab.update(arm, u)
+    for _ in range(6):
+        arm = rel.select()
+        assert arm == ab.select()
+        rel.update(arm, 10.0 * (arm == 0) + 4)
+        ab.update(arm, 1.0 * (arm == 0))
+
+
+def learner_trace(name: str, seed: int, mult: float, offset: float, metric_range=None, **constants) -> list[int]:
+    """Arms chosen on the learner problem (single and split steps, NaN and -inf utilities) when the
+    selector sees offset + mult * utility."""
+    sel = make_selector(name, 5, seed=seed, metric_range=metric_range, **constants)
+    rng = np.random.default_rng(seed)
+    n = np.zeros(5)
+    out = []
+    for t in range(150):
+        pending = split_step(sel, 3) if t % 5 == 4 else np.eye(5, dtype=np.int64)[sel.select()]
+        out.extend(np.repeat(np.arange(5), pending).tolist())
+        for k in np.flatnonzero(pending):
+            n[k] += pending[k]
+            u = ASYMPTOTE[k] * (1 - math.exp(-n[k] / TAU[k])) + NOISE * rng.standard_normal()
+            if t % 13 == 6:
+                u = math.nan
+            if k == 4 and n[k] >= 20:
+                u = -math.inf  # arm 4's reward crashes
+            sel.update(int(k), offset + mult * u, pulls=int(pending[k]))
+    return out
+
+
+@pytest.mark.parametrize("name", ["d3rb", "ed2rb", "ucb", "exp3"])
+def test_default_selector_is_invariant_to_the_metric_units(name: str) -> None:
+    for seed in range(3):
+        base = learner_trace(name, seed, 1.0, 0.0)
+        assert learner_trace(name, seed, 500.0, 3.0) == base
+        assert learner_trace(name, seed, 0.01, -7.0) == base
+        declared = learner_trace(name, seed, 1.0, 0.0, (0.0, 10.0))
+        assert learner_trace(name, seed, 500.0, 3.0, (3.0, 5003.0)) == declared
+    # absolute constants are not: the same run in other units takes other arms
+    runs = [learner_trace(name, 0, m, 3.0, scale="absolute") for m in (0.01, 1.0, 500.0)]
+    assert runs[0] != runs[1] or runs[1] != runs[2]
+
+
 # --- other rules, hand-computed -----------------------------------------------------------------------
 
 
 def test_ucb_hand_computed() -> None:
-    sel = UCB(2, seed=0)
+    sel = UCB(2, seed=0, scale="absolute", alpha=1.0)
     sel.update(0, 1.0)
     sel.update(1, 0.0)
     assert sel.select() == 0  # equal bonus sqrt(2 ln 2 / 1)
@@ -190,24 +301,30 @@ def test_eps_greedy_extremes() -> None:
     assert counts.min() > 60
 
 
-def test_exp3_probabilities_and_affine_invariance() -> None:
+def test_exp3_probabilities_hand_computed() -> None:
     sel = EXP3(4, seed=0)
     assert sel.probabilities() == pytest.approx([0.25] * 4)
     sel.retire(3)
     p = sel.probabilities()
     assert p[3] == 0.0 and p.sum() == pytest.approx(1.0)
     assert p[:3].min() > 0 and p[:3] == pytest.approx([1 / 3] * 3)
-
-    # Utilities enter in units of their observed range: u and 100 u + 7 give the same run.
-    def trace(scale: float, offset: float) -> list[int]:
-        s, rng, out = EXP3(4, seed=3), np.random.default_rng(0), []
-        for _ in range(100):
-            arm = s.select()
-            out.append(arm)
-            s.update(arm, scale * (arm / 3 + 0.3 * rng.standard_normal()) + offset)
-        return out
-
-    assert trace(1.0, 0.0) == trace(100.0, 7.0)
+    # absolute (the authors' raw gains): one update of 2.0 under p = [0.5, 0.5] gives S_0 = 4,
+    # log w = eta S / K = [1, 0], p = (1 - eta) w / sum(w) + eta / K
+    for scale, logw0 in (("absolute", 1.0), ("relative", 0.0)):
+        sel = EXP3(2, seed=0, eta=0.5, scale=scale)
+        sel.select()
+        sel.update(0, 2.0)
+        w = np.array([math.exp(logw0), 1.0])
+        assert sel.probabilities() == pytest.approx(0.5 * w / w.sum() + 0.25)
+    # relative: one value seen, so x = (u - lo) / s = 0; a second value 4.0 (under p = [0.5, 0.5]
+    # again) sets lo = 2, s = 2: S = [4, 8], Z = [2, 2], log w = 0.5 (S - 2 Z) / (2 * 2) = [0, 0.5]
+    sel = EXP3(2, seed=0, eta=0.5)
+    sel.select()
+    sel.update(0, 2.0)
+    sel._p_step = np.array([0.5, 0.5])
+    sel.update(1, 4.0)
+    w = np.array([1.0, math.exp(0.5)])
+    assert sel.probabilities() == pytest.approx(0.5 * w / w.sum() + 0.25)
 
 
 def test_exp3_floor_keeps_exploring() -> None:
@@ -316,18 +433,29 @@ def test_update_validation() -> None:
         sel.select(np.zeros(3, dtype=int))
 
 
-def test_best_arm() -> None:
+def test_best_arm_rules_hand_computed() -> None:
     sel = UCB(3)
-    assert sel.best_arm() is None
-    sel.update(0, 2.0)
-    sel.update(1, 5.0)
-    sel.update(1, 1.0)  # mean 3
-    sel.update(2, 2.5)
-    assert sel.best_arm() == 1
+    assert sel.best_arm() is None and sel.best_arms() == {"mean": None, "paper": None}
+    for arm, u in [(0, 2.0), (1, 5.0), (1, 1.0), (2, 3.5), (2, 2.5)]:
+        sel.update(arm, u)
+    # means [2, 3, 3.0]: a tie between arms 1 and 2 goes to the lower index; maxima [2, 5, 3.5]
+    assert sel.best_arm() == sel.best_arm("mean") == 1
+    sel.update(2, 4.0)  # means [2, 3, 10 / 3]
+    assert sel.best_arm("mean") == 2 and sel.best_arm("paper") == 1
+    assert sel.best_arms() == {
+        "mean": {"arm": 2, "mean": pytest.approx(10 / 3), "max": 4.0, "pulls": 3},
+        "paper": {"arm": 1, "mean": 3.0, "max": 5.0, "pulls": 2},
+    }
+    json.dumps(sel.best_arms(), allow_nan=False)
+    sel.retire(1)  # a quarantined arm is never called best
+    assert sel.best_arm("paper") == 2 and sel.best_arm("mean") == 2
+    with pytest.raises(ValueError, match="rule"):
+        sel.best_arm("eval")  # the runner's final evaluation is not a selector rule
     naive = Naive(3, steps_per_arm=2)
     for arm, u in [(0, 2.0), (0, 2.0), (1, 5.0), (1, 0.0), (2, 3.0), (2, 3.0)]:
         naive.update(arm, u)
-    assert naive.best_arm() == 1  # highest max (5), although arm 2 has the higher mean
+    assert naive.best_arm() == naive.best_arm("paper") == 1  # highest max (5): Eureka's rule
+    assert naive.best_arm("mean") == 2
 
 
 # --- resume and determinism -------------------------------------------------------------------------------
@@ -353,16 +481,21 @@ def drive(sel: Selector, steps: int, rng: np.random.Generator) -> list[int]:
 @pytest.mark.parametrize("name", ALL)
 def test_state_dict_round_trip_reproduces_future(name: str) -> None:
     kw = {"steps_per_arm": 4} if name == "naive" else {}
-    a = make_selector(name, 4, seed=5, **kw)
-    drive(a, 25, np.random.default_rng(1))
-    a.retire(3)
-    blob = json.dumps(a.state_dict(), allow_nan=False)
-    b = make_selector(name, 4, seed=999, **kw)
-    b.load_state_dict(json.loads(blob))
-    assert b.state() == a.state()
+    for metric_range in (None, (-1.0, 5.0)):
+        a = make_selector(name, 4, seed=5, metric_range=metric_range, **kw)
+        drive(a, 25, np.random.default_rng(1))
+        a.retire(3)
+        blob = json.dumps(a.state_dict(), allow_nan=False)
+        b = make_selector(name, 4, seed=999, **kw)  # metric_range and the range seen come from the state
+        b.load_state_dict(json.loads(blob))
+        assert b.state() == a.state() and b.metric_range == a.metric_range
+        assert b.metric_scale() == a.metric_scale()
     assert drive(a, 60, np.random.default_rng(2)) == drive(b, 60, np.random.default_rng(2))
     with pytest.raises(ValueError):
         make_selector(name, 5, **kw).load_state_dict(json.loads(blob))
+    old = {k: v for k, v in json.loads(blob).items() if k != "seen"}  # written before issue 13
+    with pytest.raises(ValueError, match="metric unit"):
+        make_selector(name, 4, **kw).load_state_dict(old)
 
 
 @pytest.mark.parametrize("name", ALL)
@@ -396,7 +529,7 @@ def test_split_d3rb_balances_phi() -> None:
     assert split_step(sel, 8).tolist() == [2, 2, 2, 2]  # d equal: tentative sqrt(n) balances
     # Hand example: d = [1, 2], n = [2, 2]. Tentative phi_0 = sqrt(2 + p) stays below
     # phi_1 = 2 sqrt(2) = 2.83 for p <= 5, so five blocks all go to arm 0.
-    sel = D3RB(2, seed=0)
+    sel = D3RB(2, seed=0, **PAPER)
     for _ in range(2):
         sel.update(0, 10.0)
         sel.update(1, 0.0)
@@ -456,10 +589,15 @@ def test_learner_bandit_is_non_stationary_with_a_slow_best_arm() -> None:
 
 @pytest.mark.parametrize("name", ["d3rb", "ed2rb"])
 def test_balancing_concentrates_on_best_learner(name: str) -> None:
-    # Measured over 40 seeds the best arm's share is 0.73..0.78 for both; demand 0.6.
+    # The constants are in units of the utility range (~12 here): the default c = 0.3 is ~3.6
+    # utility units, where the old absolute c = 1 was ~0.08 of the range, so D3RB spreads longer
+    # before it commits (share ~0.23 at 200 steps, round robin is 0.2) and does not lock onto fast
+    # plateaus (docs/selection.md). Over 1000 steps (a B = 10 budget) and 40 seeds the best arm's
+    # share is 0.74..0.77 (D3RB) and 0.73..0.75 (ED2RB); demand 0.65.
     for seed in range(4):
-        pulls = learner_run(make_selector(name, 5, seed=seed), 200, seed)
-        assert pulls[0] / 200 > 0.6, pulls
+        pulls = learner_run(make_selector(name, 5, seed=seed), 1000, seed)
+        assert pulls[0] / 1000 > 0.65, pulls
+        assert pulls[0] == pulls.max()
 
 
 def test_exp3_concentrates_on_best_learner_over_a_longer_horizon() -> None:
@@ -507,6 +645,8 @@ def test_make_selector_names_and_errors() -> None:
         sel = make_selector(name, 3, seed=1)
         assert isinstance(sel, cls) and sel.name == name and sel.num_arms == 3
     assert make_selector("ucb", 2, alpha=0.5).cfg.alpha == 0.5
+    assert make_selector("d3rb", 2, metric_range=None, scale="absolute").cfg.scale == "absolute"
+    assert make_selector("ed2rb", 2, metric_range=(0, 500)).metric_range == (0.0, 500.0)
     with pytest.raises(ValueError, match="valid names.*d3rb"):
         make_selector("thompson", 3)
     bad = [
@@ -521,6 +661,10 @@ def test_make_selector_names_and_errors() -> None:
         ("etc", {"n_explore": 0}),
         ("naive", {"steps_per_arm": 0}),
         ("d3rb", {"eta": 0.1}),  # a constant of another selector
+        ("d3rb", {"scale": "metric"}),
+        ("ucb", {"scale": "Absolute"}),
+        ("exp3", {"scale": 1.0}),
+        ("etc", {"scale": "absolute"}),  # no constant that adds to a mean
     ]
     for name, kw in bad:
         with pytest.raises(ValueError):
