@@ -72,7 +72,11 @@ def small_cfg(tmp_path: Path, name: str, **kw) -> OrsoConfig:
 def test_planted_cartpole_d3rb_finds_the_good_reward(tmp_path, planted, mode, bank):
     """One good reward among poor and adversarial ones: D3RB ends on it and spends most compute on it
     (the stacked bank too: the loop and the selector work unchanged on it)."""
-    cfg = small_cfg(tmp_path, mode, candidates=str(planted), mode=mode, num_blocks=4, bank=bank)
+    # 40 steps, 10 pulls per arm: the paper's absolute constants (c = d_min = 1 on a metric spanning
+    # ~50 here, ~0.02 of its range) commit within this budget; the relative default (c = 0.3 of the
+    # range) is still spreading after 10 pulls (docs/selection.md).
+    cfg = small_cfg(tmp_path, mode, candidates=str(planted), mode=mode, num_blocks=4, bank=bank,
+                    selector_args={"scale": "absolute"})
     summary = Orso(cfg).run()
     assert summary["best_candidate"] == "good"
     pulls = {a["name"]: a["pulls"] for a in summary["arms"]}
