@@ -11,7 +11,7 @@ Where things are:
                     per-call limits, method-table integrity, output contract, subprocess validation
   arms.py           the arm bank interface and the stock rsl-rl learners
   batched_bank.py   K PPO learners as one stacked computation (stacked_models, slot_storage, stacked_ppo)
-  selectors.py      D3RB, ED2RB, EXP3, UCB, ETC, epsilon-greedy, round-robin, naive
+  selectors/        D3RB, ED2RB, EXP3, UCB, ETC, epsilon-greedy, round-robin, naive
   orso.py           the ORSO loop; its parts: config, arm_set, slots, collector, utility, rounds, run_logger
   run_dir.py        the run folder: paths, atomic writes, history
   mcap_log.py       episodes and the selection timeline as MCAP for Foxglove (mcap_read.py reads them)

@@ -77,7 +77,7 @@ def test_planted_cartpole_d3rb_finds_the_good_reward(tmp_path, planted, mode, ba
     """One good reward among poor, adversarial and decoy ones: D3RB ends on it and spends most compute
     on it (the stacked bank too: the loop and the selector work unchanged on it), on two seeds."""
     cfg = small_cfg(tmp_path, mode, candidates=str(planted), mode=mode, num_blocks=5, bank=bank, seed=seed,
-                    num_envs=80)
+                    num_envs=80, selector_args={"scale": "absolute"})
     summary = Orso(cfg).run()
     assert summary["best_candidate"] == "good"
     pulls = {a["name"]: a["pulls"] for a in summary["arms"]}
