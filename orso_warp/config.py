@@ -26,7 +26,7 @@ class OrsoConfig:
     """Train one arm on the human reward or on the task metric alone ("no design") instead."""
     selector: str = "d3rb"
     """d3rb, ed2rb, exp3, ucb, etc, eps_greedy, round_robin or naive (Eureka-style)."""
-    selector_args: dict[str, float] = field(default_factory=dict)
+    selector_args: dict[str, float | str] = field(default_factory=dict)
     """Selector constants, e.g. {"c": 2.0}; see selectors.py for each one's defaults."""
     mode: Literal["single", "split"] = "single"
     """single: all slots to the chosen arm (the paper). split: slot blocks to several arms per step."""
@@ -59,6 +59,10 @@ class OrsoConfig:
     validation_steps: int = 50
     record_episodes: int = 1
     """Episodes of the best arm recorded to MCAP when the run ends (0: none)."""
+    eval_episodes: int = 16
+    """Final evaluation (the default best-arm rule): episodes per live arm of its latest policy, played
+    deterministically at the end (and before a new candidate set replaces the arms). 0: no evaluation;
+    the best arm is then the paper's (highest single-step utility)."""
     human_run: str | None = None
     """Run folder of a --baseline human run: gives the human-normalised score in the summary."""
     sparse_run: str | None = None
@@ -90,6 +94,8 @@ class OrsoConfig:
             bad(f"mode must be 'single' or 'split', got {self.mode!r}")
         if self.mode == "split" and (self.num_blocks < 1 or self.num_envs % self.num_blocks):
             bad(f"num_envs ({self.num_envs}) must be a multiple of num_blocks ({self.num_blocks})")
+        if self.eval_episodes < 0:
+            bad(f"eval_episodes must be >= 0, got {self.eval_episodes}")
         if self.metric_window < 1:
             bad(f"metric_window must be >= 1, got {self.metric_window}")
         if self.metric_max_age is not None and self.metric_max_age < 1:

@@ -127,7 +127,8 @@ class Orso:
         if self.cfg.selector == "naive" and "steps_per_arm" not in kwargs:
             # Eureka-style: each candidate gets one full training (n_iters) before the next.
             kwargs["steps_per_arm"] = math.ceil(self.cfg.n_iters / self.cfg.steps_per_selection) * self.slots_blocks
-        selector = make_selector(self.cfg.selector, self.K, seed=self.cfg.seed + self.round, **kwargs)
+        selector = make_selector(self.cfg.selector, self.K, seed=self.cfg.seed + self.round,
+                                 metric_range=self.task.metric_range, **kwargs)
         for k in self.arms.unused():
             selector.retire(k)
         return selector
@@ -258,23 +259,45 @@ class Orso:
 
     def install_set(self, cands: list[RewardCandidate]) -> None:
         """The current round's set replaces the arms: new guards, fresh learners, selector, stats, slots."""
-        self.arms = ArmSet(cands, self.device, self.cfg.metric_window, self.round)
+        self.arms = ArmSet(cands, self.device, self._new_window, self.round)
         for k in range(self.K):
             self.bank.reset_arm(k)
         self.selector = self._make_selector()
         self.obs = self.slots.clear()
 
-    def best_arm(self) -> int | None:
-        """The current set's best arm; None when every arm is quarantined (there is no best)."""
-        live = [k for k, a in enumerate(self.arms.stats) if not a.quarantined]
-        if not live:
-            return None
-        best = self.selector.best_arm()
-        if best is None:  # nothing finite yet: the live arm with the highest last utility, else the first
-            finite = [(a.last_utility, k) for k, a in enumerate(self.arms.stats)
-                      if k in live and math.isfinite(a.last_utility)]
-            best = max(finite)[1] if finite else live[0]
-        return int(best)
+    @property
+    def best_rule(self) -> str:
+        """The rule that names the best arm: the final evaluation, or the paper's without one."""
+        return "eval" if self.cfg.eval_episodes > 0 else "paper"
+
+    def best_arms(self) -> dict[str, dict | None]:
+        """The current set's best arm by each rule, {rule: {"arm", "name", "score", ...} | None}: "eval"
+        (every live arm's latest policy played deterministically, ``evaluation.py``; the default),
+        "paper" (the highest single-step utility, and that arm's highest per-iteration task metric) and
+        "mean" (the highest running mean of step utilities). None where no arm qualifies (every arm
+        quarantined, or nothing finite yet)."""
+        from orso_warp.evaluation import evaluate_arms
+
+        stats = self.arms.stats
+        live = [k for k, a in enumerate(stats) if not a.quarantined]
+        out: dict[str, dict | None] = {}
+        for rule, d in self.selector.best_arms().items():
+            if d is None or d["arm"] not in live:
+                out[rule] = None
+                continue
+            k = d["arm"]
+            score = d["max"] if rule == "paper" else d["mean"]
+            curve = [v for _, v in stats[k].curve if math.isfinite(v)]
+            out[rule] = d | {"name": stats[k].name, "score": score, "max_task_metric": max(curve, default=None)}
+        scores = evaluate_arms(self.task, self.bank, live, self.cfg.eval_episodes, self.device, self.cfg.seed + 7)
+        finite = {k: v for k, v in scores.items() if math.isfinite(v)}
+        if finite:
+            k = max(finite, key=finite.get)
+            out["eval"] = {"arm": k, "name": stats[k].name, "score": finite[k], "episodes": self.cfg.eval_episodes,
+                           "scores": {stats[j].name: v for j, v in scores.items()}}
+        else:
+            out["eval"] = None
+        return out
 
     # -- checkpoints --------------------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -346,6 +369,7 @@ class Orso:
     # -- the end ------------------------------------------------------------------------------------
     def finish(self) -> dict:
         best = self.rounds.best_overall(self)  # over every round; the current set's own best when rounds == 1
+        rules = best.pop("rules", None) if best else None
         if best is None:
             log.error("every arm was quarantined: no reward candidate to report (see summary.json arms)")
             best = dict.fromkeys(("arm", "name", "round", "estimate", "checkpoint", "last_utility", "score_max"))
@@ -360,10 +384,12 @@ class Orso:
             "best_arm": best["arm"],
             "best_candidate": best["name"],
             "best_round": best["round"],
+            "best_rule": self.best_rule,
             "best_estimate": best["estimate"],
             "best_checkpoint": best["checkpoint"],
-            "task_score": best["last_utility"],
+            "task_score": best["estimate"] if self.best_rule == "eval" else best["last_utility"],
             "task_score_max": best["score_max"],
+            "best": rules,
             "round": self.round,
             "generation": self.rounds.events,
             "env_steps": self.total_env_steps,

@@ -114,7 +114,7 @@ def regret_trigger(curves: Sequence[Sequence[float]], best_curve: Sequence[float
 
 
 def round_trigger(curves: Sequence[Sequence[float]], iterations: Sequence[float], quarantined: Sequence[bool],
-                  n_iters: int | None = None, best_curve: Sequence[float] | None = None,
+                  n_iters: int, best_curve: Sequence[float] | None = None,
                   every_arm: bool = False) -> str | None:
     """Why the current candidate set is done ("n_iters", "regret", "all_quarantined"), or None.
 
@@ -124,13 +124,6 @@ def round_trigger(curves: Sequence[Sequence[float]], iterations: Sequence[float]
     ``best_curve``: the per-iteration curve of the best arm of the earlier rounds (None in round 0);
     ``every_arm``: "n_iters" needs every live arm at n_iters, not just one (the naive selector).
     """
-    if n_iters is None:
-        # Transitional: the loop before the runner split calls round_trigger(arms, n_iters, best
-        # step utilities, every_arm=...); it keeps its per-step test until it passes the arguments
-        # above. Remove this branch once no caller passes ArmStats.
-        arms, n_iters, best_steps = curves, int(iterations), quarantined  # type: ignore[assignment]
-        return round_trigger([a.utilities for a in arms], [a.iterations for a in arms],
-                             [bool(a.quarantined) for a in arms], n_iters, best_steps, every_arm)
     if not (len(curves) == len(iterations) == len(quarantined)):
         raise ValueError("curves, iterations and quarantined need one entry per arm")
     live = [k for k, q in enumerate(quarantined) if not q]
@@ -306,8 +299,11 @@ class Rounds:
             return None
         if run.total_env_steps >= run.budget_env_steps:
             return None
-        best_utilities = self.prev_best["utilities"] if self.prev_best else None
-        return round_trigger(run.arms.stats, cfg.n_iters, best_utilities, every_arm=cfg.selector == "naive")
+        arms = run.arms.stats
+        return round_trigger([[v for _, v in a.curve] for a in arms], [a.iterations for a in arms],
+                             [a.quarantined is not None for a in arms], n_iters=cfg.n_iters,
+                             best_curve=self.prev_best["curve"] if self.prev_best else None,
+                             every_arm=cfg.selector == "naive")
 
     def new_set(self, run, reason: str) -> list | None:
         """Generate round r + 1's candidates; None (and the current set stays) when generation fails.
@@ -379,23 +375,24 @@ class Rounds:
         return build_llm_set(gen, run.K, best["code"], feedback_for(best, run.log.history))
 
     def current_best(self, run) -> dict | None:
-        """The current set's best arm (the selector's, see ``Orso.best_arm``) as a best-so-far record;
-        None when every arm of the set was quarantined."""
-        k = run.best_arm()
-        if k is None:  # every arm of the set was quarantined
+        """The current set's best arm by the run's best-arm rule (``Orso.best_arms``) as a best-so-far
+        record, ``estimate`` its score by that rule; None when every arm of the set was quarantined."""
+        rules = run.best_arms() if any(not a.quarantined for a in run.arms.stats) else {}
+        picked = next((rules[r] for r in (run.best_rule, "paper", "mean") if rules.get(r)), None)
+        live = [k for k, a in enumerate(run.arms.stats) if not a.quarantined]
+        if not live:
             return None
+        k, score = (picked["arm"], picked["score"]) if picked else (live[0], -math.inf)
         st = run.arms.stats[k]
-        sel = run.selector.state()
-        mean = float(sel["mean"][k]) if sel["count"][k] > 0 else -math.inf
         curve = [v for _, v in st.curve]
         entry = manifest_entry(candidates_dir(run.rd, self.round), st.name)
         params = dict(entry["params"]) if entry and entry.get("origin") == "parametric" and entry.get("params") else None
         return {
             "round": self.round, "arm": k, "name": st.name, "code": run.arms.candidates[k].code,
-            "estimate": mean if math.isfinite(mean) else -math.inf,
+            "estimate": score if score is not None and math.isfinite(score) else -math.inf,
             "last_utility": st.last_utility, "score_max": max(curve) if curve else None,
             "utilities": list(st.utilities), "curve": curve, "params": params,
-            "env_steps": st.env_steps, "checkpoint": None,
+            "env_steps": st.env_steps, "checkpoint": None, "rules": rules,
         }  # fmt: skip
 
     def best_overall(self, run) -> dict | None:
@@ -414,7 +411,7 @@ class Rounds:
         atomic_torch_save(folder / f"{tag}.pt", run.arm_checkpoint(best["arm"]))
         (folder / f"{tag}.py").write_text(best["code"])
         best["checkpoint"] = f"best/{tag}.pt"
-        info = {k: v for k, v in best.items() if k not in ("utilities", "curve")}
+        info = {k: v for k, v in best.items() if k not in ("utilities", "curve", "rules")}
         atomic_write_json(folder / "best.json", json_safe(info))
 
     def state_dict(self) -> dict:

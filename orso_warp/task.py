@@ -97,6 +97,9 @@ class Task:
     needs_kinematics: bool = False
     """Refresh body poses (xpos, xquat) after every step; shipped tasks read qpos/qvel only."""
     default_num_envs: int = 4096
+    metric_range: tuple[float, float] | None = None
+    """(lo, hi) the task metric can span, if known and actually reached by training runs: the selectors'
+    unit (docs/selection.md). None: the range of the utilities observed in the run."""
     n_iters: int = 1000
     """PPO iterations of one full training with ``default_num_envs`` worlds: what the task needs for the
     human reward to reach a good policy (docs/results.md records the learning curves behind the figure)."""

@@ -64,6 +64,7 @@ def small_cfg(tmp_path: Path, name: str, **kw) -> OrsoConfig:
         run_dir=str(tmp_path / name),
         progress=False,
         record_episodes=0,
+        eval_episodes=4,
         validation_envs=8,
         validation_steps=20,
         ppo=PPOConfig(num_steps_per_env=16),
@@ -79,7 +80,14 @@ def test_planted_cartpole_d3rb_finds_the_good_reward(tmp_path, planted, mode, ba
     cfg = small_cfg(tmp_path, mode, candidates=str(planted), mode=mode, num_blocks=5, bank=bank, seed=seed,
                     num_envs=80, selector_args={"scale": "absolute"})
     summary = Orso(cfg).run()
-    assert summary["best_candidate"] == "good"
+    assert summary["best_candidate"] == "good" and summary["best_rule"] == "eval"
+    # Three answers to "which arm is best": the final evaluation (the default), the paper's rule (the
+    # highest single-step utility) and the running mean; each names the arm and its score.
+    best = summary["best"]
+    assert set(best) == {"eval", "paper", "mean"} and best["eval"]["name"] == "good"
+    assert summary["task_score"] == best["eval"]["score"] == max(best["eval"]["scores"].values())
+    assert set(best["eval"]["scores"]) == {a["name"] for a in summary["arms"]}
+    assert best["paper"]["score"] == best["paper"]["max"] and best["paper"]["max_task_metric"] is not None
     pulls = {a["name"]: a["pulls"] for a in summary["arms"]}
     total = sum(pulls.values())
     assert pulls["good"] == max(pulls.values())

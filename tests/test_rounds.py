@@ -10,7 +10,6 @@ import json
 import logging
 import math
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -36,21 +35,13 @@ def round_cfg(tmp_path: Path, name: str, candidates: Path, **kw) -> OrsoConfig:
     base = dict(
         task="cartpole", candidates=str(candidates), num_envs=32, n_iters=2, budget=5.0, iters_per_step=1,
         device="cpu", run_dir=str(tmp_path / name), progress=False, record_episodes=0, validation_envs=8,
-        validation_steps=20, ppo=PPOConfig(num_steps_per_env=8), generator="parametric", rounds=2,
+        validation_steps=20, ppo=PPOConfig(num_steps_per_env=8), generator="parametric", rounds=2, eval_episodes=2,
     )  # fmt: skip
     return OrsoConfig(**(base | kw))
 
 
 def history(run_dir: str | Path) -> list[dict]:
     return RunDir(run_dir).read_history()
-
-
-def round_best(rows: list[dict], r: int) -> tuple[int, float]:
-    """(arm, estimate) the selector ranks best at the end of round r, from the history."""
-    last = [row for row in rows if row["round"] == r][-1]["selector"]
-    ok = [k for k in range(len(last["mean"])) if last["count"][k] > 0 and not last["retired"][k]]
-    k = max(ok, key=lambda j: (last["mean"][j], -j))
-    return k, last["mean"][k]
 
 
 @pytest.fixture(scope="module")
@@ -106,9 +97,13 @@ def test_parametric_rounds(full_run, parametric_set):
     roles = [manifest[n]["role"] for n in validation["valid"]]
     assert roles == ["scratch", "scratch", "around_best", "around_best"]
     best0 = event["best"]
-    k0, est0 = round_best(rows[:switch], 0)
     names0 = json.loads((rd.candidates / "validation.json").read_text())["valid"]
-    assert best0 == {"name": names0[k0], "round": 0, "estimate": pytest.approx(est0)}
+    # round 0's best: the final evaluation of its live arms, run before its arms were replaced
+    prev = torch.load(rd.state, weights_only=False)["rounds"]["prev_best"]
+    evaluated = prev["rules"]["eval"]
+    est0 = max(evaluated["scores"].values())
+    assert best0 == {"name": evaluated["name"], "round": 0, "estimate": pytest.approx(est0)}
+    assert set(evaluated["scores"]) == set(names0) and prev["name"] == names0[prev["arm"]]
     parent = json.loads((parametric_set / "candidates.json").read_text())[best0["name"]]["params"]
     for name in validation["valid"][2:]:
         entry = manifest[name]
@@ -130,12 +125,13 @@ def test_parametric_rounds(full_run, parametric_set):
         assert a["learning_rate"] == run.cfg.ppo.learning_rate
     assert all(a.pulls > 0 for a in run.arms.stats)  # the fresh selector tried every new arm
 
-    # the summary's best is the best over both rounds (selector estimate at the end of each round)
-    k1, est1 = round_best(rows, 1)
-    names1 = validation["valid"]
-    expect = (1, k1, names1[k1], est1) if est1 > est0 else (0, k0, names0[k0], est0)
-    got = (summary["best_round"], summary["best_arm"], summary["best_candidate"], summary["best_estimate"])
-    assert got == (expect[0], expect[1], expect[2], pytest.approx(expect[3]))
+    # the summary's best is the best over both rounds by the final evaluation of each round's arms
+    if summary["best_round"] == 1:
+        assert summary["best_estimate"] > est0 and summary["best_candidate"] in validation["valid"]
+    else:
+        assert (summary["best_arm"], summary["best_candidate"]) == (prev["arm"], prev["name"])
+        assert summary["best_estimate"] == pytest.approx(est0)
+    assert summary["best"]["eval"]["score"] == pytest.approx(summary["best_estimate"])
     assert (rd.path / summary["best_checkpoint"]).is_file()
     best_json = json.loads((rd.path / "best" / "best.json").read_text())
     assert best_json["name"] == summary["best_candidate"] and best_json["round"] == summary["best_round"]
@@ -145,8 +141,6 @@ def test_parametric_rounds(full_run, parametric_set):
     # round 0's best was copied to best/ when its arms were replaced; it can be replayed from there
     from orso_warp.record import record_checkpoint
 
-    state = torch.load(rd.state, weights_only=False)
-    prev = state["rounds"]["prev_best"]
     assert prev["round"] == 0 and (rd.path / prev["checkpoint"]).is_file()
     (path,) = record_checkpoint(rd, prev, 1, device="cpu")
     assert path.is_file() and path.name.startswith(f"arm{prev['arm']}_")
@@ -249,20 +243,6 @@ def test_round_trigger_plain_arguments():
     assert trig([[], [], []], [2, 3, 0], [False, False, True], every_arm=True) == "n_iters"
     with pytest.raises(ValueError, match="one entry per arm"):
         rounds.round_trigger([z5], [1, 1], [False], n_iters=2)
-
-
-def test_round_trigger_transitional_armstats_call():
-    """The loop before the runner split passes (arms, n_iters, best step utilities): same answers."""
-    best = [1.0, 2.0, 3.0, 4.0, 5.0]
-
-    def arm(iterations=0.0, utilities=(), quarantined=None):
-        return SimpleNamespace(iterations=iterations, utilities=list(utilities), quarantined=quarantined)
-
-    assert rounds.round_trigger([arm(1), arm(2)], 2, None) == "n_iters"
-    assert rounds.round_trigger([arm(1, [0.0] * 5), arm(1, [0.0] * 5)], 2, best) == "regret"
-    assert rounds.round_trigger([arm(1, [0.0] * 5), arm(1, [9.0], "boom")], 2, best) == "regret"
-    assert rounds.round_trigger([arm(0, [], "boom"), arm(0, [], "nan")], 2, best) == "all_quarantined"
-    assert rounds.round_trigger([arm(2), arm(1)], 2, None, every_arm=True) is None
 
 
 def test_component_stats_and_feedback():

@@ -1,0 +1,62 @@
+"""The final evaluation: every live arm's latest policy, rolled out deterministically on the task metric.
+
+It is the default "best arm" rule (the others are the selector's: the paper's highest single-step
+utility and the highest running mean). One batched rollout on a fresh env: arm k's policy acts on its
+own block of ``episodes`` worlds, each world plays one episode to its end, and the arm's score is its
+task metric over those episodes, aggregated like a step utility (``utility.py``): for a per-step
+metric the mean over every control step of the episodes (so episode length cannot game it), for an
+episode-total metric the mean over the episodes. Diverged worlds are left out.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from orso_warp.arms import ArmBank
+from orso_warp.env import EnvConfig, OrsoEnv
+from orso_warp.task import Task
+
+
+@torch.inference_mode()
+def evaluate_arms(task: Task, bank: ArmBank, arms: list[int], episodes: int, device: torch.device | str,
+                  seed: int) -> dict[int, float]:
+    """{arm: task score of its latest policy over ``episodes`` deterministic episodes} (NaN: none finished)."""
+    if not arms or episodes < 1:
+        return {}
+    n = len(arms) * episodes
+    env = OrsoEnv(task, EnvConfig(num_envs=n, device=str(device), seed=seed, capture_env_step=False))
+    dev = env.device
+    slot_block = torch.arange(n, device=dev) // episodes  # block j: arm arms[j]
+    per_step = task.metric_reduction == "mean"
+    total = torch.zeros(n, device=dev)
+    """Per world: its episode's metric (episode totals) or the sum of its per-step metric (per-step metrics)."""
+    steps = torch.zeros(n, device=dev)
+    alive = torch.ones(n, dtype=torch.bool, device=dev)
+    stable = torch.ones(n, dtype=torch.bool, device=dev)
+    obs = env.reset_all()
+    actions = torch.zeros(n, env.num_actions, device=dev)
+    for t in range(task.episode_length):
+        for j, k in enumerate(arms):
+            sl = slice(j * episodes, (j + 1) * episodes)
+            actions[sl] = bank.act_inference(obs[sl], k)
+        obs, _, dones, extras = env.step(actions)
+        stable &= ~(alive & extras["unstable"])
+        if per_step:
+            total += torch.where(alive, extras["task_metric"], 0.0)
+            steps += alive.float()
+        else:
+            ended = alive & dones & ~torch.isnan(extras["episode_metric"])
+            total = torch.where(ended, extras["episode_metric"], total)
+        alive &= ~dones
+        if t % 50 == 49 and not bool(alive.any()):  # one host check every 50 steps
+            break
+    keep = stable.float()
+    num = torch.zeros(len(arms), device=dev).index_add_(0, slot_block, total * keep)
+    den = torch.zeros(len(arms), device=dev).index_add_(0, slot_block, (steps if per_step else torch.ones_like(total))
+                                                        * keep)
+    return {k: (float(s / c) if c > 0 else math.nan) for k, s, c in zip(arms, num.tolist(), den.tolist())}
+
+
+__all__ = ["evaluate_arms"]
