@@ -1,32 +1,67 @@
 #!/usr/bin/env bash
-# The GPU benchmark session (see docs/benchmarks.md): run from the repo root on the device machine,
-# after `source /root/orso-stash/setup.sh`. Each part is time-boxed and tees into OUT_DIR, so a
-# session cut short still returns what finished. Each model's kernels compile once (~30-60 s) and
-# the on-disk Warp cache serves every later part.
-# A device call runs at most 10 minutes, so the session is two parts, one call each (part 1 first).
-# Usage: bash experiments/device_run.sh OUT_DIR [1|2]   (default: both, for a host without that limit)
+# The GPU session (docs/benchmarks.md, docs/results.md): run from the repo root on the device machine,
+# after `source /root/orso-stash/setup.sh` (packages from experiments/device_bundle.sh, the lock's
+# versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
+# long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
+# (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C
 set -u
 out=${1:?out dir}
-part=${2:-all}
+part=${2:?part A, B or C}
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$out/card.txt"
-date -u | tee -a "$out/card.txt"
-if [ "$part" != 2 ]; then
-# 0. the env step captured as CUDA graphs equals the eager step (CUDA-only tests; compiles cartpole, ant)
-timeout 150 python -m pytest -q -x tests/test_step_graphs.py -p no:cacheprovider 2>&1 | tail -15 | tee "$out/test_step_graphs.txt"
-# 1. env loop vs physics only (issue 2): cartpole, ant (kernels cached by step 0), then humanoid
-timeout 300 python experiments/bench_sim.py --tasks cartpole ant humanoid --steps 200 2>&1 | tee "$out/bench_sim.txt"
-# 1b. a short ORSO run with the defaults: `orso-warp train --task humanoid --n-iters 40 --budget 2
-#     --iters-per-step 4`, called from Python because the device image has no tyro (the CLI's parser)
-timeout 150 python -c "import sys; from orso_warp.orso import Orso, OrsoConfig
-print(Orso(OrsoConfig(task='humanoid', n_iters=40, budget=2, iters_per_step=4, progress=False, run_dir=sys.argv[1])).run())" \
-  "$out/train_humanoid" 2>&1 | tail -25 | tee "$out/train_humanoid.txt"
-fi
-if [ "$part" != 1 ]; then
-# 2. the whole ORSO loop on humanoid, 4096 envs: one learner, single, split, batched bank (issues 3, 6)
-timeout 200 python experiments/bench_train.py --ks 8 16 --steps 3 --warmup 2 2>&1 | tee "$out/bench_train.txt"
-# 3. the batched bank's CUDA paths (graphs included) against stock rsl-rl, then the bank alone
-timeout 90 python -m pytest -q -x tests/test_batched_bank.py -p no:cacheprovider 2>&1 | tail -15 | tee "$out/test_bank_cuda.txt"
-timeout 60 python experiments/bench_bank.py --device cuda --iters 10 2>&1 | tee "$out/bench_bank.txt"
-fi
+card() {
+  nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
+  date -u
+  python -P orso_warp/provenance.py pins rsl-rl-lib warp-lang mujoco mujoco-warp tensordict 2>/dev/null | tr '\n' ' '
+  python -c "import torch, warp, mujoco_warp, rsl_rl; print('\ninstalled: torch', torch.__version__, 'warp', warp.__version__)"
+  git log -1 --format='commit %h %s' 2>/dev/null || true
+}
+curves() {  # task seed stop_after_s [n_iters]: measure (or continue) one curve set; the JSON goes to OUT
+  python - "$@" <<'EOF'
+import sys
+from pathlib import Path
+from orso_warp.curves import CurvesConfig, measure_curves
+task, seed, stop = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+n_iters = int(sys.argv[4]) if len(sys.argv) > 4 else None
+run = Path(f"runs/curves-{task}-s{seed}")
+out = f"experiments/results/curves/{task}_shipped_s{seed}.json"
+if (run / "curves.json").is_file():
+    r = measure_curves(CurvesConfig(stop_after_s=stop, progress=False), resume=str(run))
+else:
+    r = measure_curves(CurvesConfig(task=task, seed=seed, n_iters=n_iters, run_dir=str(run), out=out,
+                                    stop_after_s=stop, progress=False))
+print(task, seed, "iterations", r["iterations_done"], "/", r["n_iters"], "complete", r["complete"],
+      "wall", r["wall_time_s"])
+EOF
+}
+card | tee "$out/card_$part.txt"
+case "$part" in
+A)
+  # 1. The CUDA paths: batched bank parity and graphs, the guard's copies inside the captured step
+  timeout 240 python -m pytest -q -x -p no:cacheprovider tests/test_batched_bank.py tests/test_guard_cuda.py \
+    tests/test_step_graphs.py 2>&1 | tail -25 | tee "$out/gpu_tests.txt"
+  # 2. Learning curves: cartpole's shipped set, seed 0 (8 arms x 4096 worlds)
+  timeout 260 bash -c "$(declare -f curves); curves cartpole 0 200" 2>&1 | tail -5 | tee "$out/curves_cartpole_s0.txt"
+  # 3. The guard's cost in the graphed step (cartpole: the tight case)
+  timeout 70 python experiments/bench_guard.py --tasks cartpole --worlds 4096 --steps 200 2>&1 | tail -12 \
+    | tee "$out/bench_guard.txt"
+  ;;
+B)
+  # 4. Cartpole curves: finish seed 0, then seeds 1 and 2
+  for s in 0 1 2; do
+    timeout 200 bash -c "$(declare -f curves); curves cartpole $s 150" 2>&1 | tail -3 | tee -a "$out/curves_cartpole.txt"
+  done
+  # 5. Live ORSO runs on the same candidates (replay check): D3RB single, stock and batched bank
+  timeout 150 python experiments/live_run.py experiments/results/curves/cartpole_shipped_s0.json --selector d3rb \
+    --mode single --budget 2 --bank batched --run-dir runs/live-cartpole-d3rb-single \
+    --out experiments/results/live/cartpole_d3rb_single.json --stop-after-s 130 2>&1 | tail -3 | tee "$out/live.txt"
+  cp experiments/results/curves/cartpole_shipped_s*.json experiments/results/live/*.json "$out/" 2>/dev/null
+  ;;
+C)
+  # 6. Ant curves, seed 0 (8 arms x 4096 worlds, n_iters 500); resumes where an earlier part stopped
+  timeout 570 bash -c "$(declare -f curves); curves ant 0 530" 2>&1 | tail -3 | tee "$out/curves_ant.txt"
+  cp experiments/results/curves/ant_shipped_s0.json "$out/" 2>/dev/null
+  ;;
+esac
+ls -la "$out"

@@ -12,6 +12,7 @@ from typing import Annotated, Literal
 
 import tyro
 
+from orso_warp.curves import CurvesConfig
 from orso_warp.generate.llm import LLMConfig
 from orso_warp.orso import Orso, OrsoConfig
 from orso_warp.run_dir import json_safe
@@ -83,6 +84,15 @@ class Generate:
     seed: int = 0
     llm: LLMConfig = dataclasses.field(default_factory=LLMConfig)
     """--generator llm: the OpenAI-compatible endpoint (OpenAI, vLLM, Ollama, ...) and its settings."""
+
+
+@dataclass
+class Curves(CurvesConfig):
+    """Measure every candidate's learning curve (all trained at once, num_envs worlds each) for offline
+    selector replays; the result is a small JSON (see orso_warp/curves.py)."""
+
+    resume: str | None = None
+    """Continue the measurement in this run folder (after a stop at --stop-after-s or a kill)."""
 
 
 @dataclass
@@ -177,6 +187,16 @@ def run_generate(cmd: Generate) -> list[Path]:
     return paths
 
 
+def run_curves(cmd: Curves) -> dict:
+    from orso_warp.curves import measure_curves
+
+    fields = {f.name for f in dataclasses.fields(CurvesConfig)}
+    record = measure_curves(CurvesConfig(**{k: getattr(cmd, k) for k in fields}), resume=cmd.resume)
+    print(f"{len(record['curves'])} curves, {record['iterations_done']}/{record['n_iters']} iterations"
+          + ("" if record["complete"] else " (incomplete: resume to continue)"))
+    return record
+
+
 def run_tasks(cmd: Tasks) -> None:
     from orso_warp.task import get_task, shipped_task_names
 
@@ -207,14 +227,15 @@ def main(argv: list[str] | None = None) -> None:
     debug = "--debug" in argv
     argv = [a for a in argv if a != "--debug"]
     cmd = tyro.extras.subcommand_cli_from_dict(
-        {"train": Train, "record": Record, "export": Export, "play": Play, "generate": Generate, "tasks": Tasks},
+        {"train": Train, "record": Record, "export": Export, "play": Play, "generate": Generate, "curves": Curves,
+         "tasks": Tasks},
         args=argv,
         prog="orso-warp",
         description="ORSO on MuJoCo Warp. Add --debug before the command to see an error's full traceback.",
     )
     try:
         {Train: run_train, Record: run_record, Export: run_export, Play: run_play, Generate: run_generate,
-         Tasks: run_tasks}[type(cmd)](cmd)
+         Curves: run_curves, Tasks: run_tasks}[type(cmd)](cmd)
     except (TrainingFailed, *INPUT_ERRORS) as e:
         if debug:  # the error itself, with its full traceback
             raise (e.__cause__ if isinstance(e, TrainingFailed) else e) from None

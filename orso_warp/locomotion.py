@@ -207,6 +207,8 @@ class LocomotionSpec:
     """Uniform +-noise on joint positions (rad) and velocities at reset."""
     nconmax: int = 16
     njmax: int = 64
+    n_iters: int = 1000
+    """PPO iterations of one full training with 4096 worlds (Task.n_iters)."""
 
 
 def locomotion_reward_state_doc(num_dofs: int) -> dict[str, str]:
@@ -355,4 +357,5 @@ def make_locomotion_task(spec: LocomotionSpec) -> Task:
         physics=PhysicsOptions(),  # the MJCF files already carry the MuJoCo-Warp-friendly options
         nconmax=spec.nconmax,
         njmax=spec.njmax,
+        n_iters=spec.n_iters,
     )

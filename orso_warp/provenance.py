@@ -61,7 +61,12 @@ def package_versions(names: tuple[str, ...] = KEY_PACKAGES) -> dict[str, str | N
 
 
 def git_commit(root: Path = ROOT) -> str | None:
-    """HEAD of the checkout, with "+dirty" when tracked files differ from it (None outside git)."""
+    """HEAD of the checkout, with "+dirty" when tracked files differ from it; outside git (the GPU host
+    gets a copy of the tree, not the repository) the ``ORSO_COMMIT`` environment variable, else None."""
+    import os
+
+    if os.environ.get("ORSO_COMMIT"):
+        return os.environ["ORSO_COMMIT"]
     try:
         head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short=7", "HEAD"], capture_output=True,
                               text=True, timeout=10, check=True).stdout.strip()

@@ -95,4 +95,5 @@ TASK = Task(
     candidates_dir=shipped_path("rewards", "cartpole"),
     physics=PhysicsOptions(integrator="euler"),
     default_num_envs=4096,
+    n_iters=150,  # Isaac Lab's cartpole trains in 150 iterations of 4096 worlds; our curves: docs/results.md
 )

@@ -1,0 +1,198 @@
+"""docs/results.md from the committed results: recorded learning curves, selectors replayed on them,
+and live ORSO runs that check the replay.
+
+    python experiments/report.py                 # reads experiments/results/, writes docs/results.md + plots
+    python experiments/report.py --seeds 50      # replay seeds per curve seed (default 30)
+
+Inputs (each with its card, commit, versions and date inside):
+- ``experiments/results/curves/<task>_<set>_s<seed>.json``: ``orso-warp curves`` (every candidate of a set
+  trained to n_iters on its own num_envs worlds; per-iteration task metric of each);
+- ``experiments/results/live/<task>_<name>.json``: the summary, per-step env steps and chosen arms of a live
+  ORSO run on the same candidates (``experiments/live_run.py``).
+Never mixes CPU and GPU curves in one comparison: curve files are grouped by (task, set, device).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from orso_warp.replay import CurveSet, final_score, mean_ci, normalised, replay, steps_to_level  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "experiments" / "results"
+DOCS = ROOT / "docs"
+METHODS = ("naive", "d3rb", "ed2rb", "exp3", "ucb", "etc", "eps_greedy", "round_robin")
+BUDGETS = (1, 3, 5)
+
+
+def load_groups(results: Path) -> dict[tuple[str, str, str], list[tuple[Path, CurveSet]]]:
+    """(task, set, device) -> complete curve sets, one per seed."""
+    groups: dict[tuple[str, str, str], list[tuple[Path, CurveSet]]] = defaultdict(list)
+    for path in sorted((results / "curves").glob("*.json")):
+        record = json.loads(path.read_text())
+        if not record.get("complete"):
+            print(f"[report] skipping incomplete {path.name} ({record.get('iterations_done')}/{record['n_iters']})")
+            continue
+        device = (record.get("provenance") or {}).get("device", "unknown")
+        set_name = path.stem.rsplit("_s", 1)[0].split("_", 1)[1] if "_" in path.stem else path.stem
+        groups[record["task"], set_name, device].append((path, CurveSet(record)))
+    return groups
+
+
+def replays(curve_sets: list[CurveSet], method: str, budget: float, seeds: int) -> list[tuple[CurveSet, object]]:
+    return [(cs, replay(cs, method, budget, seed=s)) for cs in curve_sets for s in range(seeds)]
+
+
+def on_grid(run, grid: np.ndarray) -> np.ndarray:
+    """The picked arm's score at each env-step count of ``grid`` (the latest step at or before it)."""
+    i = np.searchsorted(run.env_steps, grid, side="right") - 1
+    return np.where(i >= 0, run.score["eval"][np.clip(i, 0, None)], np.nan)
+
+
+def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path) -> str:
+    task, set_name, device = key
+    sets = [cs for _, cs in entries]
+    first = sets[0]
+    n_iters, per_iter = first.n_iters, first.env_steps_per_iter
+    full = n_iters * per_iter  # env steps of one full training
+    human = np.array([cs.reference(first.record["human"]) for cs in sets])
+    sparse = np.array([cs.reference(first.record["sparse"]) for cs in sets])
+    grid = np.linspace(0, max(BUDGETS) * full, 101)[1:]
+    lines = [f"## {task}: {set_name} set, {len(sets)} curve seed(s), {device}", ""]
+    prov = first.record.get("provenance") or {}
+    lines += [f"Curves: {', '.join(p.name for p, _ in entries)}; {len(first.names) - 1} candidates plus the "
+              f"task metric alone; n_iters {n_iters}, {first.record['num_envs']} worlds per candidate "
+              f"({per_iter:,} env steps per iteration). Measured {prov.get('date')} at commit "
+              f"{prov.get('commit')} on {device}; versions {prov.get('versions')}.", ""]
+    lines += [f"Human reward's final score {np.mean(human):.4g} (seeds: {', '.join(f'{h:.4g}' for h in human)}); "
+              f"task metric alone (\"no design\", sparse) {np.mean(sparse):.4g}. Human-normalised score = "
+              "(score - sparse) / |human - sparse|, per curve seed.", ""]
+
+    # Score vs env steps, every method, replayed; plus the two references trained alone.
+    fig, ax = plt.subplots(figsize=(9, 5))
+    table, ratio_rows = [], []
+    by_method = {}
+    for m in METHODS:
+        runs = replays(sets, m, max(BUDGETS), seeds)
+        by_method[m] = runs
+        y = np.array([normalised(on_grid(r, grid), cs) for cs, r in runs])
+        mean = np.nanmean(y, axis=0)
+        half = 1.96 * np.nanstd(y, axis=0, ddof=1) / math.sqrt(max(1, len(y)))
+        ax.plot(grid / full, mean, label=m, lw=2 if m in ("d3rb", "naive") else 1)
+        ax.fill_between(grid / full, mean - half, mean + half, alpha=0.15)
+        cells = []
+        for b in BUDGETS:
+            col = np.array([normalised(on_grid(r, np.array([b * full])), cs)[0] for cs, r in runs])
+            mu, h = mean_ci(col)
+            cells.append(f"{mu:.2f} ± {h:.2f}")
+        table.append(f"| {m} | " + " | ".join(cells) + " |")
+    for name, label in ((first.record["human"], "human reward alone"), (first.record["sparse"], "task metric alone")):
+        ys = np.array([[normalised(np.array([cs.score_at(cs.names.index(name), int(g // per_iter))]), cs)[0]
+                        for g in grid] for cs in sets])
+        ax.plot(grid / full, ys.mean(0), "--", label=label)
+    ax.axhline(1.0, color="k", lw=0.5)
+    ax.set_xlabel("env steps, in full trainings (n_iters x worlds x rollout)")
+    ax.set_ylabel("human-normalised task score of the picked arm")
+    ax.set_title(f"{task} ({set_name}, {device}): replayed selection, mean and 95% CI")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    plot = plot_dir / f"{task}_{set_name}.png"
+    fig.savefig(plot, dpi=110)
+    plt.close(fig)
+    lines += [f"![{task}]({plot.relative_to(docs)})", ""]
+    lines += ["Human-normalised score of the picked arm (the final evaluation's pick) at budget B full "
+              f"trainings, mean ± 95% CI over {seeds} replay seeds x {len(sets)} curve seed(s):", "",
+              "| method | " + " | ".join(f"B = {b}" for b in BUDGETS) + " |",
+              "|---|" + "---|" * len(BUDGETS)] + table + [""]
+
+    # Env steps to human level, ORSO (D3RB) vs naive.
+    for m in ("d3rb", "ed2rb"):
+        s_m = np.array([steps_to_level(r, cs.reference(cs.record["human"])) for cs, r in by_method[m]])
+        s_n = np.array([steps_to_level(r, cs.reference(cs.record["human"])) for cs, r in by_method["naive"]])
+        reached_m, reached_n = np.isfinite(s_m).mean(), np.isfinite(s_n).mean()
+        med_m, med_n = np.median(s_m), np.median(s_n)
+        ratio = med_n / med_m if math.isfinite(med_m) and math.isfinite(med_n) else math.nan
+        ratio_rows.append(f"| {m} | {med_m / full:.2f} ({reached_m:.0%}) | {med_n / full:.2f} ({reached_n:.0%}) | "
+                          f"{ratio:.2f} |")
+    lines += ["Env steps until the picked arm reaches the human reward's final score, median in full "
+              f"trainings (share of runs that reach it within B = {max(BUDGETS)}):", "",
+              "| ORSO selector | ORSO | naive | naive / ORSO |", "|---|---|---|---|"] + ratio_rows + [""]
+
+    # The candidates: final score per candidate, and how often D3RB picked it.
+    picks = defaultdict(int)
+    for _, r in by_method["d3rb"]:
+        picks[r.picked["eval"]] += 1
+    rows = []
+    for k, name in enumerate(first.names):
+        finals = np.array([final_score(list(cs.cs[k])) for cs in sets])
+        mu, h = mean_ci(finals) if len(finals) > 1 else (float(finals[0]), math.nan)
+        pick = picks.get(name, 0) / max(1, len(by_method["d3rb"]))
+        rows.append((mu, f"| {name} | {mu:.4g}" + ("" if math.isnan(h) else f" ± {h:.2g}") + f" | {pick:.0%} |"))
+    lines += [f"Each candidate's final score (mean of its last 10 iterations) and how often D3RB (B = {max(BUDGETS)}) "
+              "picked it:", "", "| candidate | final task score | D3RB's pick |", "|---|---|---|"]
+    lines += [r for _, r in sorted(rows, key=lambda t: -t[0] if math.isfinite(t[0]) else math.inf)] + [""]
+    return "\n".join(lines)
+
+
+def live_report(results: Path) -> str:
+    """Live ORSO runs next to the replay of the same selector on the same candidates' curves."""
+    files = sorted((results / "live").glob("*.json"))
+    if not files:
+        return "## Replay vs live\n\nNo live runs are committed yet (`experiments/live_run.py` on a GPU).\n"
+    lines = ["## Replay vs live", "", "| run | device | selector / mode | live final score | replay: mean ± 95% CI "
+             "| within? |", "|---|---|---|---|---|---|"]
+    for path in files:
+        live = json.loads(path.read_text())
+        curves_path = ROOT / live["curves"]
+        if not curves_path.is_file():
+            lines.append(f"| {path.stem} | | | {live['summary']['task_score']} | curves {live['curves']} missing | |")
+            continue
+        cs = CurveSet(json.loads(curves_path.read_text()))
+        b = live["summary"]["env_steps"] / (cs.n_iters * cs.env_steps_per_iter)
+        runs = [replay(cs, live["selector"], b, seed=s) for s in range(50)]
+        finals = np.array([r.score["eval"][-1] for r in runs])
+        mu, h = mean_ci(finals)
+        lo, hi = np.percentile(finals, [2.5, 97.5])
+        score = live["summary"]["task_score"]
+        inside = lo <= score <= hi
+        lines.append(f"| {path.stem} | {live['provenance']['device']} | {live['selector']} / {live['mode']} | "
+                     f"{score:.4g} | {mu:.4g} ± {h:.2g} (2.5-97.5%: {lo:.4g}-{hi:.4g}) | {'yes' if inside else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=30, help="replay seeds per curve seed")
+    ap.add_argument("--results", type=Path, default=RESULTS)
+    ap.add_argument("--docs", type=Path, default=DOCS)
+    args = ap.parse_args(argv)
+    plot_dir = args.docs / "results"
+    plot_dir.mkdir(parents=True, exist_ok=True)
+    groups = load_groups(args.results)
+    parts = ["# Results: reward selection on recorded learning curves", "",
+             "Generated by `python experiments/report.py` from the files under `experiments/results/` (each "
+             "carries its card, commit, package versions and date). Selectors are replayed on the recorded "
+             "curves with the ORSO loop's own rules (`orso_warp/replay.py`: single mode, budget B x n_iters, "
+             "N = n_iters // 100 iterations per step, wacs utilities, the final-evaluation best-arm rule); the "
+             "live runs below check that replay and the real loop agree.", ""]
+    if not groups:
+        parts += ["No complete curve set is committed yet: see `orso-warp curves` and docs/benchmarks.md.", ""]
+    for key, entries in sorted(groups.items()):
+        parts.append(group_report(key, entries, args.seeds, plot_dir, args.docs))
+    parts.append(live_report(args.results))
+    (args.docs / "results.md").write_text("\n".join(parts))
+    print(f"wrote {args.docs / 'results.md'} ({len(groups)} curve groups)")
+
+
+if __name__ == "__main__":
+    main()

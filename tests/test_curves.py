@@ -1,0 +1,125 @@
+"""Learning curves measured once (real MuJoCo Warp cartpole, real PPO, on CPU) and selectors replayed on
+recorded curves with the loop's rules (hand-made curves with known answers)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orso_warp.config import PPOConfig
+from orso_warp.curves import CurvesConfig, measure_curves
+from orso_warp.replay import CurveSet, mean_ci, normalised, replay, steps_to_level
+
+SHIPPED = Path(__file__).parents[1] / "rewards" / "cartpole"
+
+
+def test_curves_of_a_set_are_measured_resumably(tmp_path):
+    """Every candidate (plus the human and sparse references) trains on its own block of worlds for
+    n_iters; a stop at the time limit leaves an incomplete record that a resume completes."""
+    folder = tmp_path / "set"
+    folder.mkdir()
+    (folder / "fast_cart.py").write_text((SHIPPED / "fast_cart.py").read_text())
+    cfg = CurvesConfig(task="cartpole", candidates=str(folder), num_envs=16, n_iters=5, seed=3, device="cpu",
+                       run_dir=str(tmp_path / "run"), out=str(tmp_path / "curves.json"), progress=False,
+                       ppo=PPOConfig(num_steps_per_env=8, hidden_dims=(16,)), stop_after_s=1e-3)
+    first = measure_curves(cfg)
+    assert not first["complete"] and first["iterations_done"] < 5
+    assert json.loads((tmp_path / "curves.json").read_text()) == first  # the partial record is kept
+    record = measure_curves(CurvesConfig(stop_after_s=None, progress=False), resume=str(tmp_path / "run"))
+    assert record["complete"] and record["iterations_done"] == 5
+    assert set(record["curves"]) == {"fast_cart", "human", "task_metric"}
+    assert record["human"] == "human" and record["sparse"] == "task_metric"
+    assert record["num_envs"] == 16 and record["env_steps_per_iter"] == 16 * 8
+    for name, c in record["curves"].items():
+        assert len(c["cs"]) == 5 and c["quarantined"] is None, name
+        assert all(v is None or v >= 0 for v in c["cs"])  # steps upright per episode
+    assert record["provenance"]["versions"]["rsl-rl-lib"]
+    history = [json.loads(line) for line in (tmp_path / "run" / "history.jsonl").read_text().splitlines()]
+    assert all(r["slots"] == [16, 16, 16] for r in history)  # every arm on its own block, every iteration
+    assert CurveSet(record).cs.shape == (3, 5)
+
+
+def curve_record(curves: dict[str, list[float]], n_iters: int) -> dict:
+    return {"task": "toy", "n_iters": n_iters, "env_steps_per_iter": 10, "human": "human", "sparse": "task_metric",
+            "curves": {n: {"cs": c} for n, c in curves.items()}}
+
+
+def toy_curves(n_iters: int = 200) -> CurveSet:
+    x = np.arange(1, n_iters + 1)
+    return CurveSet(curve_record({
+        "human": list(1.0 - np.exp(-x / 40)),             # reaches ~1
+        "fast_plateau": list(0.6 * (1 - np.exp(-x / 5))),
+        "slow_best": list(1.2 * (1 - np.exp(-x / 60))),  # ends above the human reward
+        "bad": list(0.1 * np.ones(n_iters)),
+        "task_metric": list(0.05 * np.ones(n_iters)),    # the sparse baseline
+    }, n_iters))
+
+
+def test_replay_round_robin_accounts_like_the_loop():
+    curves = toy_curves()
+    run = replay(curves, "round_robin", budget=2.0, seed=0)
+    n_steps = 2 * 200 // 2  # budget x n_iters iterations, N = n_iters // 100 = 2 per step
+    assert len(run.env_steps) == n_steps and run.env_steps[-1] == 2 * 200 * 10
+    assert run.pulls.tolist() == [50, 50, 50, 50]  # the sparse baseline is not a candidate
+    # after 100 iterations each, the current policies' scores are the curves at iteration 100
+    assert run.score["eval"][-1] == pytest.approx(curves.score_at(curves.names.index("slow_best"), 100))
+    assert run.picked["eval"] == "slow_best"
+
+
+def test_replay_naive_trains_in_turn_and_d3rb_ends_on_the_best():
+    curves = toy_curves()
+    naive = [replay(curves, "naive", budget=4.0, seed=s) for s in range(8)]
+    for r in naive:  # each candidate its full training in turn (100 steps), in an order drawn per seed
+        assert sorted(r.pulls.tolist()) == [100, 100, 100, 100]
+        assert r.picked["paper"] == "slow_best"  # naive keeps the highest utility seen
+    d3rb = [replay(curves, "d3rb", budget=4.0, seed=s) for s in range(8)]
+    assert all(r.picked["eval"] == "slow_best" for r in d3rb)
+    human = curves.reference("human")
+    assert all(math.isfinite(steps_to_level(r, human)) for r in d3rb)  # slow_best passes the human level
+
+
+def test_steps_to_level():
+    from orso_warp.replay import Replay
+
+    run = Replay(np.array([10, 20, 30]), {"eval": np.array([0.1, 0.5, 0.9])}, np.zeros(2), {})
+    assert steps_to_level(run, 0.5) == 20 and steps_to_level(run, 1.0) == math.inf
+
+
+def test_normalised_score_and_ci():
+    curves = toy_curves()
+    human, sparse = curves.reference("human"), curves.reference("task_metric")
+    assert normalised(np.array([human, sparse]), curves) == pytest.approx([1.0, 0.0])
+    mean, half = mean_ci(np.array([1.0, 2.0, 3.0, math.nan]))
+    assert mean == pytest.approx(2.0) and half == pytest.approx(1.96 * 1.0 / math.sqrt(3))
+
+
+def test_incomplete_curves_are_refused():
+    with pytest.raises(ValueError, match="incomplete"):
+        CurveSet(curve_record({"human": [1.0], "task_metric": [0.0, 0.0]}, 2))
+
+
+def test_report_builds_results_page_from_curve_files(tmp_path):
+    """experiments/report.py on a committed-style results folder: tables, ratio and plot for the group."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "experiments"))
+    import report
+
+    results, docs = tmp_path / "results", tmp_path / "docs"
+    (results / "curves").mkdir(parents=True)
+    for seed in (0, 1):
+        record = toy_curves().record | {"complete": True, "num_envs": 16, "metric": "toy",
+                                        "provenance": {"device": "CPU test", "date": "d", "commit": "c",
+                                                       "versions": {}}}
+        record["curves"] = {n: {"cs": list(map(float, c["cs"]))} for n, c in record["curves"].items()}
+        (results / "curves" / f"toy_shipped_s{seed}.json").write_text(json.dumps(record))
+    report.main(["--seeds", "3", "--results", str(results), "--docs", str(docs)])
+    page = (docs / "results.md").read_text()
+    assert "## toy: shipped set, 2 curve seed(s), CPU test" in page
+    assert "| d3rb |" in page and "naive / ORSO" in page and "| slow_best |" in page
+    assert (docs / "results" / "toy_shipped.png").is_file()
+    assert "No live runs are committed yet" in page
