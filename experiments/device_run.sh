@@ -15,7 +15,7 @@ card() {
   date -u
   python -P orso_warp/provenance.py pins rsl-rl-lib warp-lang mujoco mujoco-warp tensordict 2>/dev/null | tr '\n' ' '
   python -c "import torch, warp, mujoco_warp, rsl_rl; print('\ninstalled: torch', torch.__version__, 'warp', warp.__version__)"
-  git log -1 --format='commit %h %s' 2>/dev/null || true
+  echo "commit ${ORSO_COMMIT:-unknown} (the host gets a copy of the tree: pass ORSO_COMMIT)"
 }
 curves() {  # task seed stop_after_s [n_iters]: measure (or continue) one curve set; the JSON goes to OUT
   python - "$@" <<'EOF'

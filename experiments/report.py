@@ -74,46 +74,56 @@ def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path) -> str:
               f"task metric alone; n_iters {n_iters}, {first.record['num_envs']} worlds per candidate "
               f"({per_iter:,} env steps per iteration). Measured {prov.get('date')} at commit "
               f"{prov.get('commit')} on {device}; versions {prov.get('versions')}.", ""]
+    gap = abs(np.mean(human) - np.mean(sparse))
+    ill = gap < 0.1 * max(abs(np.mean(human)), 1e-9) or np.mean(sparse) >= np.mean(human)
     lines += [f"Human reward's final score {np.mean(human):.4g} (seeds: {', '.join(f'{h:.4g}' for h in human)}); "
-              f"task metric alone (\"no design\", sparse) {np.mean(sparse):.4g}. Human-normalised score = "
-              "(score - sparse) / |human - sparse|, per curve seed.", ""]
+              f"task metric alone (\"no design\", sparse) {np.mean(sparse):.4g} (seeds: "
+              f"{', '.join(f'{v:.4g}' for v in sparse)}). Human-normalised score = "
+              "(score - sparse) / |human - sparse|, per curve seed."
+              + (" **On this set the normalisation is ill-conditioned**: the task metric alone trains about as "
+                 "well as the human reward or better, so |human - sparse| is small and normalised numbers swing "
+                 "widely; read the raw task scores." if ill else ""), ""]
 
     # Score vs env steps, every method, replayed; plus the two references trained alone.
     fig, ax = plt.subplots(figsize=(9, 5))
-    table, ratio_rows = [], []
+    table, raw_table, ratio_rows = [], [], []
     by_method = {}
     for m in METHODS:
         runs = replays(sets, m, max(BUDGETS), seeds)
         by_method[m] = runs
-        y = np.array([normalised(on_grid(r, grid), cs) for cs, r in runs])
+        y = np.array([on_grid(r, grid) for _, r in runs])
         mean = np.nanmean(y, axis=0)
         half = 1.96 * np.nanstd(y, axis=0, ddof=1) / math.sqrt(max(1, len(y)))
         ax.plot(grid / full, mean, label=m, lw=2 if m in ("d3rb", "naive") else 1)
         ax.fill_between(grid / full, mean - half, mean + half, alpha=0.15)
-        cells = []
+        cells, raw_cells = [], []
         for b in BUDGETS:
-            col = np.array([normalised(on_grid(r, np.array([b * full])), cs)[0] for cs, r in runs])
+            raw = np.array([on_grid(r, np.array([b * full]))[0] for _, r in runs])
+            col = np.array([normalised(np.array([v]), cs)[0] for (cs, _), v in zip(runs, raw)])
             mu, h = mean_ci(col)
             cells.append(f"{mu:.2f} ± {h:.2f}")
+            mu, h = mean_ci(raw)
+            raw_cells.append(f"{mu:.4g} ± {h:.2g}")
         table.append(f"| {m} | " + " | ".join(cells) + " |")
+        raw_table.append(f"| {m} | " + " | ".join(raw_cells) + " |")
     for name, label in ((first.record["human"], "human reward alone"), (first.record["sparse"], "task metric alone")):
-        ys = np.array([[normalised(np.array([cs.score_at(cs.names.index(name), int(g // per_iter))]), cs)[0]
-                        for g in grid] for cs in sets])
+        ys = np.array([[cs.score_at(cs.names.index(name), int(g // per_iter)) for g in grid] for cs in sets])
         ax.plot(grid / full, ys.mean(0), "--", label=label)
-    ax.axhline(1.0, color="k", lw=0.5)
+    ax.axhline(np.mean(human), color="k", lw=0.5)
     ax.set_xlabel("env steps, in full trainings (n_iters x worlds x rollout)")
-    ax.set_ylabel("human-normalised task score of the picked arm")
-    ax.set_title(f"{task} ({set_name}, {device}): replayed selection, mean and 95% CI")
+    ax.set_ylabel(f"task score of the picked arm ({first.record.get('metric', '')[:40]})")
+    ax.set_title(f"{task} ({set_name}, {device}): replayed selection, mean, 95% CI")
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     plot = plot_dir / f"{task}_{set_name}.png"
     fig.savefig(plot, dpi=110)
     plt.close(fig)
     lines += [f"![{task}]({plot.relative_to(docs)})", ""]
-    lines += ["Human-normalised score of the picked arm (the final evaluation's pick) at budget B full "
-              f"trainings, mean ± 95% CI over {seeds} replay seeds x {len(sets)} curve seed(s):", "",
-              "| method | " + " | ".join(f"B = {b}" for b in BUDGETS) + " |",
-              "|---|" + "---|" * len(BUDGETS)] + table + [""]
+    header = ["| method | " + " | ".join(f"B = {b}" for b in BUDGETS) + " |", "|---|" + "---|" * len(BUDGETS)]
+    lines += [f"Task score ({first.record.get('metric', 'task metric')}) of the picked arm (the final evaluation's "
+              f"pick) at budget B full trainings, mean ± 95% CI over {seeds} replay seeds x {len(sets)} curve "
+              f"seed(s); the human reward alone reaches {np.mean(human):.4g} in one full training:", ""]
+    lines += header + raw_table + ["", "The same, human-normalised:", ""] + header + table + [""]
 
     # Env steps to human level, ORSO (D3RB) vs naive.
     for m in ("d3rb", "ed2rb"):

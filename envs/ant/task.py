@@ -17,7 +17,7 @@ TASK = make_locomotion_task(
         action_scale=1.0,  # ctrlrange is [-1, 1], gear 150
         frame_skip=5,  # 0.01 s timestep -> 0.05 s control step
         nconmax=16,  # measured: at most 4 contacts in random rollouts; 9 if every leg and the torso touch
-        njmax=64,
+        njmax=96,  # 64 overflowed in a few trained ants at 32768 worlds (docs/benchmarks.md, 2026-12-15)
         n_iters=500,  # Isaac Lab trains its ant for 1000 iterations of 32 steps; ours, 500 of 24: docs/results.md
     )
 )
