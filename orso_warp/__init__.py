@@ -5,6 +5,7 @@ Where things are:
   task.py           the task API and registry (tasks live in envs/<name>/task.py)
   env.py            the batched env (rsl-rl VecEnv contract, one reward function per slot block)
   locomotion.py     the run-forward recipe the ant and humanoid share
+  manipulation.py   the in-hand reorientation recipe the two hands share (task_utils.py: shared helpers)
   gym_env.py        gymnasium entry points (orso_warp/Cartpole-v0, Ant-v0, Humanoid-v0)
   candidates.py     reward candidates: loading, validation by rejection sampling, in-run guard
   sandbox/          untrusted reward code: AST allow-list, restricted namespace, private state copies,
@@ -17,6 +18,8 @@ Where things are:
   mcap_log.py       episodes and the selection timeline as MCAP for Foxglove (mcap_read.py reads them)
   record.py         roll out an arm's policy and write MCAP episodes
   export.py         an arm's actor as ONNX / TorchScript, and play
+  evaluation.py     the final evaluation of every live arm (the default best-arm rule)
+  curves.py         every candidate's learning curve, measured once; replay.py: selectors replayed on them
   generate/         reward candidate generators (parametric, LLM)
   provenance.py     commit, versions, device and date beside every result; the lock's pins
   cli.py            the orso-warp command

@@ -1,7 +1,7 @@
 """The final evaluation: every live arm's latest policy, rolled out deterministically on the task metric.
 
 It is the default "best arm" rule (the others are the selector's: the paper's highest single-step
-utility and the highest running mean). One batched rollout on a fresh env: arm k's policy acts on its
+utility and the highest running mean); ``best_arms`` answers all three for a run. One batched rollout on a fresh env: arm k's policy acts on its
 own block of ``episodes`` worlds, each world plays one episode to its end, and the arm's score is its
 task metric over those episodes, aggregated like a step utility (``utility.py``): for a per-step
 metric the mean over every control step of the episodes (so episode length cannot game it), for an
@@ -59,4 +59,32 @@ def evaluate_arms(task: Task, bank: ArmBank, arms: list[int], episodes: int, dev
     return {k: (float(s / c) if c > 0 else math.nan) for k, s, c in zip(arms, num.tolist(), den.tolist())}
 
 
-__all__ = ["evaluate_arms"]
+def best_arms(run) -> dict[str, dict | None]:
+    """The current set's best arm by each rule, {rule: {"arm", "name", "score", ...} | None}: "eval"
+    (every live arm's latest policy played deterministically, ``evaluation.py``; the default),
+    "paper" (the highest single-step utility, and that arm's highest per-iteration task metric) and
+    "mean" (the highest running mean of step utilities). None where no arm qualifies (every arm
+    quarantined, or nothing finite yet)."""
+    stats = run.arms.stats
+    live = [k for k, a in enumerate(stats) if not a.quarantined]
+    out: dict[str, dict | None] = {}
+    for rule, d in run.selector.best_arms().items():
+        if d is None or d["arm"] not in live:
+            out[rule] = None
+            continue
+        k = d["arm"]
+        score = d["max"] if rule == "paper" else d["mean"]
+        curve = [v for _, v in stats[k].curve if math.isfinite(v)]
+        out[rule] = d | {"name": stats[k].name, "score": score, "max_task_metric": max(curve, default=None)}
+    scores = evaluate_arms(run.task, run.bank, live, run.cfg.eval_episodes, run.device, run.cfg.seed + 7)
+    finite = {k: v for k, v in scores.items() if math.isfinite(v)}
+    if finite:
+        k = max(finite, key=finite.get)
+        out["eval"] = {"arm": k, "name": stats[k].name, "score": finite[k], "episodes": run.cfg.eval_episodes,
+                       "scores": {stats[j].name: v for j, v in scores.items()}}
+    else:
+        out["eval"] = None
+    return out
+
+
+__all__ = ["best_arms", "evaluate_arms"]

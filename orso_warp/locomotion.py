@@ -27,6 +27,7 @@ import warp as wp
 
 from orso_warp.sim import PhysicsOptions
 from orso_warp.task import Task, shipped_path
+from orso_warp.task_utils import DeviceConstants, actuated_joints
 
 TARGET_X = 1000.0
 NUM_ROOT_OBS = 14
@@ -244,25 +245,19 @@ def make_locomotion_task(spec: LocomotionSpec) -> Task:
     """Build a run-forward Task for a model whose first joint is a free root joint, then hinges."""
     mjm = mujoco.MjModel.from_xml_path(str(spec.mjcf))
     num_dofs = mjm.nq - 7
-    joints = mjm.actuator_trnid[:, 0]  # actuator order: the joint actuator k drives
+    joints, qadr, dadr = actuated_joints(mjm)  # actuator order: the joint actuator k drives
     if sorted(joints.tolist()) != list(range(1, mjm.njnt)):
         raise ValueError(f"{spec.mjcf}: locomotion needs one actuator per hinge joint (actuated joints: {joints})")
-    qadr = torch.tensor(mjm.jnt_qposadr[joints], dtype=torch.int32)
-    dadr = torch.tensor(mjm.jnt_dofadr[joints], dtype=torch.int32)
-    lower = torch.tensor(mjm.jnt_range[joints, 0], dtype=torch.float32)
-    upper = torch.tensor(mjm.jnt_range[joints, 1], dtype=torch.float32)
-    init_qpos = torch.tensor(mjm.qpos0, dtype=torch.float32)
-    # Device copies of the constants, made once per device: a torch.tensor(...) or .to(cuda) inside
-    # the step would be a blocking host-to-device copy, i.e. a host sync on every env step.
-    device_consts: dict[torch.device, dict[str, torch.Tensor]] = {}
+    consts = DeviceConstants(
+        lower=torch.tensor(mjm.jnt_range[joints, 0], dtype=torch.float32),
+        upper=torch.tensor(mjm.jnt_range[joints, 1], dtype=torch.float32),
+        qadr=torch.tensor(qadr, dtype=torch.int32),
+        dadr=torch.tensor(dadr, dtype=torch.int32),
+        init_qpos=torch.tensor(mjm.qpos0, dtype=torch.float32),
+    )
 
     def const(env) -> dict[str, torch.Tensor]:
-        c = device_consts.get(env.device)
-        if c is None:
-            dev = env.device
-            c = device_consts[env.device] = {"lower": lower.to(dev), "upper": upper.to(dev), "qadr": qadr.to(dev),
-                                             "dadr": dadr.to(dev), "init_qpos": init_qpos.to(dev)}
-        return c
+        return consts.on(env.device)
 
     def setup(env) -> dict[str, torch.Tensor]:
         n, dev = env.num_envs, env.device

@@ -20,7 +20,6 @@ Checkpointing is the composition of the parts' ``state_dict``s (``state_dict`` /
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
 import math
@@ -41,7 +40,7 @@ from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
 from orso_warp.provenance import provenance
 from orso_warp.rounds import Rounds, arm_checkpoint
 from orso_warp.run_dir import RunDir, atomic_torch_save, atomic_write_json, json_safe
-from orso_warp.run_logger import RunLogger, human_normalised
+from orso_warp.run_logger import RunLogger, attach_run_log, human_normalised, logged_failure
 from orso_warp.selectors import Selector, make_selector, weighted_step_utility
 from orso_warp.slots import SlotAllocator
 from orso_warp.task import get_task
@@ -62,7 +61,7 @@ class Orso:
             name = cfg.baseline if cfg.baseline != "none" else f"{cfg.selector}-{cfg.mode}"
             run_dir = RunDir(Path(cfg.run_dir or f"runs/{self.task.name}-{name}-{stamp}"))
         self.rd = run_dir.create()
-        self._log_handler = _attach_run_log(self.rd)
+        self._log_handler = attach_run_log(self.rd)
         if not resuming:
             if self.rd.config.exists():
                 raise FileExistsError(f"{self.rd.path} already holds a run; use --resume or another --run-dir")
@@ -143,7 +142,7 @@ class Orso:
 
         start, last_step_s = time.monotonic(), 0.0
         limit = self.cfg.stop_after_s
-        with RunProgress(self, enabled=self.cfg.progress) as progress, self._logged_failure():
+        with RunProgress(self, enabled=self.cfg.progress) as progress, logged_failure(self):
             while self.total_env_steps < self.budget_env_steps:
                 if limit is not None and time.monotonic() - start + 1.2 * last_step_s > limit:
                     log.info("stopping before the %g s limit after step %d; resume with --resume %s", limit,
@@ -271,33 +270,10 @@ class Orso:
         return "eval" if self.cfg.eval_episodes > 0 else "paper"
 
     def best_arms(self) -> dict[str, dict | None]:
-        """The current set's best arm by each rule, {rule: {"arm", "name", "score", ...} | None}: "eval"
-        (every live arm's latest policy played deterministically, ``evaluation.py``; the default),
-        "paper" (the highest single-step utility, and that arm's highest per-iteration task metric) and
-        "mean" (the highest running mean of step utilities). None where no arm qualifies (every arm
-        quarantined, or nothing finite yet)."""
-        from orso_warp.evaluation import evaluate_arms
+        """The current set's best arm by each rule (``evaluation.best_arms``)."""
+        from orso_warp.evaluation import best_arms
 
-        stats = self.arms.stats
-        live = [k for k, a in enumerate(stats) if not a.quarantined]
-        out: dict[str, dict | None] = {}
-        for rule, d in self.selector.best_arms().items():
-            if d is None or d["arm"] not in live:
-                out[rule] = None
-                continue
-            k = d["arm"]
-            score = d["max"] if rule == "paper" else d["mean"]
-            curve = [v for _, v in stats[k].curve if math.isfinite(v)]
-            out[rule] = d | {"name": stats[k].name, "score": score, "max_task_metric": max(curve, default=None)}
-        scores = evaluate_arms(self.task, self.bank, live, self.cfg.eval_episodes, self.device, self.cfg.seed + 7)
-        finite = {k: v for k, v in scores.items() if math.isfinite(v)}
-        if finite:
-            k = max(finite, key=finite.get)
-            out["eval"] = {"arm": k, "name": stats[k].name, "score": finite[k], "episodes": self.cfg.eval_episodes,
-                           "scores": {stats[j].name: v for j, v in scores.items()}}
-        else:
-            out["eval"] = None
-        return out
+        return best_arms(self)
 
     # -- checkpoints --------------------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -416,33 +392,11 @@ class Orso:
                                   seed=self.cfg.seed + 1)
         return summary
 
-    @contextlib.contextmanager
-    def _logged_failure(self):
-        """An exception inside the loop goes to RUN_DIR/run.log with its traceback, then on to the caller."""
-        try:
-            yield
-        except BaseException as e:
-            if not isinstance(e, (KeyboardInterrupt, SystemExit)):
-                log.exception("training failed in selection step %d (the checkpoint of step %d is kept)",
-                              self.step_index, self.step_index - 1)
-            raise
-
     def close(self) -> None:
         self.log.close()
         logging.getLogger("orso_warp").removeHandler(self._log_handler)
         self._log_handler.close()
         shutil.rmtree(self.rd.path / "validation" / "tmp", ignore_errors=True)
-
-
-def _attach_run_log(rd: RunDir) -> logging.Handler:
-    """Everything the package logs, tracebacks included, also goes to RUN_DIR/run.log."""
-    handler = logging.FileHandler(rd.log)
-    handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
-    logger = logging.getLogger("orso_warp")
-    logger.addHandler(handler)
-    if logger.getEffectiveLevel() > logging.INFO:
-        logger.setLevel(logging.INFO)
-    return handler
 
 
 __all__ = ["Orso", "OrsoConfig", "human_normalised"]

@@ -137,40 +137,6 @@ def round_trigger(curves: Sequence[Sequence[float]], iterations: Sequence[float]
     return None
 
 
-# -- feedback -----------------------------------------------------------------------------------------
-
-
-def component_stats(history: Sequence[dict], r: int, arm: int) -> tuple[dict[str, tuple[float, float, float]], list[float]]:
-    """(max, mean, min) of each reward component of arm ``arm`` in round ``r`` over the history rows'
-    ``components`` (per-step means), and the arm's mean episode lengths, in step order."""
-    values: dict[str, list[float]] = {}
-    lengths: list[float] = []
-    for row in history:
-        if row.get("round", 0) != r:
-            continue
-        comps = (row.get("components") or {}).get(str(arm))
-        if not comps:
-            continue
-        for name, v in comps.items():
-            if v is None or not math.isfinite(v):
-                continue
-            if name == "episode_length":
-                lengths.append(float(v))
-            else:
-                values.setdefault(name, []).append(float(v))
-    stats = {n: (max(v), sum(v) / len(v), min(v)) for n, v in values.items() if v}
-    return stats, lengths
-
-
-def feedback_for(best: dict, history: Sequence[dict]) -> str:
-    """Eureka-style feedback on the best-so-far: its task-metric curve, component stats, episode lengths."""
-    from orso_warp.generate.llm import feedback_text
-
-    stats, lengths = component_stats(history, best["round"], best["arm"])
-    curve = [v for v in best.get("curve") or [] if v is not None and math.isfinite(v)]
-    return feedback_text(curve, stats, lengths)
-
-
 # -- building a set -------------------------------------------------------------------------------------
 
 
@@ -367,7 +333,7 @@ class Rounds:
                 parent = Candidate(best["name"], best["code"], dict(best["params"]), "parametric")
             offset = r * 10 ** max(2, len(str(run.K - 1)))  # unique names across rounds: cartpole_p100, ...
             return build_parametric_set(run.task, run.K, cfg.seed + 1000 * r, parent, validate, offset)
-        from orso_warp.generate.llm import LLMGenerator
+        from orso_warp.generate.llm import LLMGenerator, feedback_for
 
         gen = LLMGenerator(run.task, cfg.llm, run.rd.path / "llm_log", validate)
         if best is None:
@@ -428,6 +394,6 @@ class Rounds:
 
 __all__ = [
     "NewSet", "Rounds", "arm_checkpoint", "best_dir", "build_llm_set", "build_parametric_set", "candidates_dir",
-    "component_stats", "feedback_for", "manifest_entry", "regret", "regret_trigger", "round_trigger",
+    "manifest_entry", "regret", "regret_trigger", "round_trigger",
     "write_round",
 ]

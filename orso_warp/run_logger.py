@@ -8,7 +8,9 @@ components); ``timeline.mcap`` the selection for Foxglove, rewritten after every
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 from pathlib import Path
 
 from orso_warp.run_dir import RunDir, atomic_write_json, json_safe
@@ -87,4 +89,28 @@ def human_normalised(score: float, human_run: str | None, sparse_run: str | None
     }
 
 
-__all__ = ["RunLogger", "human_normalised"]
+def attach_run_log(rd: RunDir) -> logging.Handler:
+    """Everything the package logs, tracebacks included, also goes to RUN_DIR/run.log."""
+    handler = logging.FileHandler(rd.log)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
+    logger = logging.getLogger("orso_warp")
+    logger.addHandler(handler)
+    if logger.getEffectiveLevel() > logging.INFO:
+        logger.setLevel(logging.INFO)
+    return handler
+
+
+@contextlib.contextmanager
+def logged_failure(run):
+    """An exception inside the loop goes to RUN_DIR/run.log with its traceback, then on to the caller."""
+    try:
+        yield
+    except BaseException as e:
+        if not isinstance(e, (KeyboardInterrupt, SystemExit)):
+            logging.getLogger("orso_warp.orso").exception(
+                "training failed in selection step %d (the checkpoint of step %d is kept)", run.step_index,
+                run.step_index - 1)
+        raise
+
+
+__all__ = ["RunLogger", "attach_run_log", "human_normalised", "logged_failure"]

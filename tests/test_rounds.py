@@ -22,7 +22,7 @@ from orso_warp.arms import PPOConfig, StockArmBank
 from orso_warp.batched_bank import BatchedArmBank
 from orso_warp.env import make_env
 from orso_warp.generate import write_candidate_set
-from orso_warp.generate.llm import LLMConfig
+from orso_warp.generate.llm import LLMConfig, component_stats, feedback_for
 from orso_warp.generate.parametric import ParametricGenerator
 from orso_warp.orso import Orso, OrsoConfig
 from orso_warp.run_dir import RunDir
@@ -252,9 +252,9 @@ def test_component_stats_and_feedback():
         {"round": 1, "components": {"1": {"upright": 7.0}}},
         {"round": 0, "components": {"1": {"upright": 0.0, "reward": 0.0, "episode_length": 20.0}}},
     ]
-    stats, lengths = rounds.component_stats(rows, 0, 1)
+    stats, lengths = component_stats(rows, 0, 1)
     assert stats == {"upright": (1.0, 0.5, 0.0), "reward": (2.0, 1.0, 0.0)} and lengths == [10.0, 20.0]
-    text = rounds.feedback_for({"round": 0, "arm": 1, "curve": [float(i) for i in range(30)]}, rows)
+    text = feedback_for({"round": 0, "arm": 1, "curve": [float(i) for i in range(30)]}, rows)
     assert text.startswith("task metric: [0, 3, 6,") and "upright: max 1, mean 0.5, min 0" in text
     assert "episode length: [10, 20]" in text
 
@@ -320,7 +320,7 @@ def test_llm_round_from_the_server(tmp_path, shipped_pair):
     best = run.rounds.prev_best
     assert best["round"] == 0 and best["name"] in ("human", "upright_exp")
     assert best["code"].strip() in improve[2]["content"]
-    feedback = rounds.feedback_for(best, [r for r in rows if r["round"] == 0])
+    feedback = feedback_for(best, [r for r in rows if r["round"] == 0])
     assert feedback in improve[2]["content"]
     assert "task metric: [" in feedback and "episode length" in feedback and "upright: max" in feedback
     assert (run.rd.path / "llm_log" / "log.jsonl").is_file()

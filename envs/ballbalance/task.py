@@ -13,8 +13,8 @@ import mujoco
 import torch
 import warp as wp
 
-from orso_warp.manipulation import DeviceConstants, actuated_joints, free_pos, qpos_quat, write_wxyz
 from orso_warp.task import Task, shipped_path
+from orso_warp.task_utils import DeviceConstants, actuated_joints, free_pos, qpos_quat, write_wxyz
 
 HERE = Path(__file__).parent
 MJCF = HERE / "ballbalance.xml"

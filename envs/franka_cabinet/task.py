@@ -16,8 +16,8 @@ import numpy as np
 import torch
 import warp as wp
 
-from orso_warp.manipulation import DeviceConstants, actuated_joints, write_wxyz
 from orso_warp.task import Task, shipped_path
+from orso_warp.task_utils import DeviceConstants, actuated_joints, write_wxyz
 
 HERE = Path(__file__).parent
 MJCF = HERE / "franka_cabinet.xml"

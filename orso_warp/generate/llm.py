@@ -20,7 +20,7 @@ import re
 import time
 import urllib.error
 import urllib.request
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from urllib.parse import urlparse
@@ -295,3 +295,37 @@ class LLMGenerator:
         self._log({"event": "done", "accepted": [c.name for c in result.candidates],
                    "rejected": len(result.rejected), "attempts": result.attempts})  # fmt: skip
         return result
+
+
+# -- feedback on the best candidate so far, from a run's history (iterative rounds, rounds.py) --------
+
+
+def component_stats(history: Sequence[dict], r: int, arm: int) -> tuple[dict[str, tuple[float, float, float]], list[float]]:
+    """(max, mean, min) of each reward component of arm ``arm`` in round ``r`` over the history rows'
+    ``components`` (per-step means), and the arm's mean episode lengths, in step order."""
+    values: dict[str, list[float]] = {}
+    lengths: list[float] = []
+    for row in history:
+        if row.get("round", 0) != r:
+            continue
+        comps = (row.get("components") or {}).get(str(arm))
+        if not comps:
+            continue
+        for name, v in comps.items():
+            if v is None or not math.isfinite(v):
+                continue
+            if name == "episode_length":
+                lengths.append(float(v))
+            else:
+                values.setdefault(name, []).append(float(v))
+    stats = {n: (max(v), sum(v) / len(v), min(v)) for n, v in values.items() if v}
+    return stats, lengths
+
+
+def feedback_for(best: dict, history: Sequence[dict]) -> str:
+    """Eureka-style feedback on the best-so-far: its task-metric curve, component stats, episode lengths."""
+    stats, lengths = component_stats(history, best["round"], best["arm"])
+    curve = [v for v in best.get("curve") or [] if v is not None and math.isfinite(v)]
+    return feedback_text(curve, stats, lengths)
+
+
