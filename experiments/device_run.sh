@@ -4,7 +4,8 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E
+# A-C ran on 2026-12-15 (docs/benchmarks.md); D and E are the next session's (not run yet).
 set -u
 out=${1:?out dir}
 part=${2:?part A, B or C}
@@ -62,6 +63,26 @@ C)
   # 6. Ant curves, seed 0 (8 arms x 4096 worlds, n_iters 500); resumes where an earlier part stopped
   timeout 570 bash -c "$(declare -f curves); curves ant 0 530" 2>&1 | tail -3 | tee "$out/curves_ant.txt"
   cp experiments/results/curves/ant_shipped_s0.json "$out/" 2>/dev/null
+  ;;
+D)
+  # 7. Issue 15: the four new tasks' env loop vs physics only, overflows (new kernels compile here)
+  timeout 300 python experiments/bench_sim.py --tasks ballbalance allegro_hand shadow_hand franka_cabinet \
+    --worlds 4096 8192 --steps 200 2>&1 | tee "$out/bench_sim_new.txt"
+  # 8. Issue 18: where an iteration goes, and the whole loop against the env loop alone (humanoid)
+  timeout 150 python experiments/profile_iteration.py --task humanoid --bank batched 2>&1 | head -40 \
+    | tee "$out/profile_batched.txt"
+  timeout 120 python experiments/bench_train.py --ks 8 --steps 3 --warmup 2 2>&1 | tee "$out/bench_train.txt"
+  ;;
+E)
+  # 9. Issue 15's learning check (human reward, 40 iterations) and the guard's cost on the longer steps
+  for t in ballbalance allegro_hand shadow_hand franka_cabinet; do
+    timeout 110 python -c "import sys
+from orso_warp.orso import Orso, OrsoConfig
+s = Orso(OrsoConfig(task=sys.argv[1], baseline='human', n_iters=40, budget=1, iters_per_step=4, progress=False,
+                    run_dir=sys.argv[2], record_episodes=0)).run()
+print(sys.argv[1], 'score', s['task_score'], 'wall', s['wall_time_s'])" $t runs/learn_$t 2>&1 | tail -1 | tee -a "$out/learn_new.txt"
+  done
+  timeout 100 python experiments/bench_guard.py --tasks ant humanoid --worlds 4096 2>&1 | tail -8 | tee "$out/bench_guard_loco.txt"
   ;;
 esac
 ls -la "$out"

@@ -1,0 +1,87 @@
+"""Where one PPO iteration of the whole ORSO loop spends its time (issue 18): torch profiler, GPU.
+
+    python experiments/profile_iteration.py --task humanoid --bank batched --mode single
+    python experiments/profile_iteration.py --task humanoid --bank stock --mode split --k 8
+
+The loop's parts are wrapped (from here, not in the library: the hot loop stays unannotated) in
+``record_function`` ranges -- ``act`` (policy inference and sampling), ``env.step`` (physics, task,
+reward, resets), ``process_env_step`` (storage), ``compute_returns`` (GAE), ``update`` (PPO epochs),
+``host_stats`` (the one transfer per iteration) -- and one selection step is profiled after warm-up.
+Prints each range's wall time (CPU side, which includes waiting on the GPU where the host syncs) and
+the GPU kernel time attributed to it, and the top kernels; ``--trace FILE`` writes a Chrome trace.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import time
+
+import torch
+from torch.profiler import ProfilerActivity, profile, record_function
+
+from orso_warp.config import OrsoConfig, PPOConfig
+from orso_warp.orso import Orso
+
+RANGES = ("act", "env.step", "process_env_step", "compute_returns", "update", "host_stats")
+
+
+def wrap(obj, name: str, label: str) -> None:
+    fn = getattr(obj, name)
+
+    @functools.wraps(fn)
+    def timed(*args, **kwargs):
+        with record_function(label):
+            return fn(*args, **kwargs)
+
+    setattr(obj, name, timed)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--task", default="humanoid")
+    ap.add_argument("--num-envs", type=int, default=4096)
+    ap.add_argument("--bank", default="batched", choices=("stock", "batched"))
+    ap.add_argument("--mode", default="single", choices=("single", "split"))
+    ap.add_argument("--k", type=int, default=8, help="arms (the shipped set's first k candidates)")
+    ap.add_argument("--warmup", type=int, default=3, help="selection steps before the profiled one")
+    ap.add_argument("--trace", default=None)
+    args = ap.parse_args()
+    cfg = OrsoConfig(task=args.task, num_envs=args.num_envs, bank=args.bank, mode=args.mode,
+                     num_blocks=args.k if args.mode == "split" else 8, n_iters=100, budget=100.0, iters_per_step=1,
+                     record_episodes=0, eval_episodes=0, progress=False, ppo=PPOConfig())
+    run = Orso(cfg)
+    run.log.iteration = lambda *a, **k: None  # TensorBoard I/O is not the loop's
+    for _ in range(args.warmup):
+        run.selection_step()
+    for obj, name, label in ((run.bank, "act", "act"), (run.env, "step", "env.step"),
+                             (run.bank, "process_env_step", "process_env_step"),
+                             (run.bank, "compute_returns", "compute_returns"), (run.bank, "update", "update"),
+                             (run.collector, "host_stats", "host_stats")):
+        wrap(obj, name, label)
+    torch.cuda.synchronize()
+    t0 = time.perf_counter()
+    with profile(activities=[ProfilerActivity.CPU, ProfilerActivity.CUDA]) as prof:
+        run.selection_step()
+        torch.cuda.synchronize()
+    wall = time.perf_counter() - t0
+    events = prof.key_averages()
+    print(f"{args.task} {args.bank} {args.mode} K={run.K} {args.num_envs} worlds on {torch.cuda.get_device_name()}: "
+          f"one iteration {wall * 1e3:.1f} ms ({cfg.num_envs * cfg.ppo.num_steps_per_env / wall / 1e3:.0f} k env-steps/s)")
+    print("| range | calls | wall ms (CPU side) | share | GPU ms |")
+    print("|---|---|---|---|---|")
+    for label in RANGES:
+        e = next((e for e in events if e.key == label), None)
+        if e is None:
+            continue
+        cpu_ms = e.cpu_time_total / 1e3
+        gpu_ms = e.device_time_total / 1e3
+        print(f"| {label} | {e.count} | {cpu_ms:.1f} | {cpu_ms / (wall * 1e3):.0%} | {gpu_ms:.1f} |")
+    print(events.table(sort_by="self_device_time_total", row_limit=15))
+    if args.trace:
+        prof.export_chrome_trace(args.trace)
+    run.close()
+
+
+if __name__ == "__main__":
+    main()
