@@ -33,6 +33,15 @@ RESULTS = ROOT / "experiments" / "results"
 DOCS = ROOT / "docs"
 METHODS = ("naive", "d3rb", "ed2rb", "exp3", "ucb", "etc", "eps_greedy", "round_robin")
 BUDGETS = (1, 3, 5)
+REFERENCES = {
+    "ant": "For scale: gymnasium's Ant-v4 (the same morphology and 0.05 s control step) scores about 5000-6000 "
+           "per 1000-step episode for CleanRL's TD3 and SAC after 1 M steps (huggingface.co/sdpkjc/"
+           "Ant-v4-td3_continuous_action-seed3: 5089 ± 106; .../Ant-v4-sac_continuous_action-seed3: 6007 ± 152); its "
+           "reward per step is the forward velocity + 1 (healthy) - the action cost (~0.5), so those policies run "
+           "at roughly 4-5 m/s, the speed the human reward reaches here.",
+    "cartpole": "For scale: 500 is the episode's length (10 s), the most a policy can score; Isaac Lab's cartpole "
+                "reaches it in 150 iterations of 4096 worlds, the n_iters used here.",
+}
 
 
 def load_groups(results: Path) -> dict[tuple[str, str, str], list[tuple[Path, CurveSet]]]:
@@ -118,6 +127,8 @@ def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path) -> str:
     plot = plot_dir / f"{task}_{set_name}.png"
     fig.savefig(plot, dpi=110)
     plt.close(fig)
+    if task in REFERENCES:
+        lines += [REFERENCES[task], ""]
     lines += [f"![{task}]({plot.relative_to(docs)})", ""]
     header = ["| method | " + " | ".join(f"B = {b}" for b in BUDGETS) + " |", "|---|" + "---|" * len(BUDGETS)]
     lines += [f"Task score ({first.record.get('metric', 'task metric')}) of the picked arm (the final evaluation's "
@@ -151,6 +162,19 @@ def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path) -> str:
     lines += [f"Each candidate's final score (mean of its last 10 iterations) and how often D3RB (B = {max(BUDGETS)}) "
               "picked it:", "", "| candidate | final task score | D3RB's pick |", "|---|---|---|"]
     lines += [r for _, r in sorted(rows, key=lambda t: -t[0] if math.isfinite(t[0]) else math.inf)] + [""]
+    # Trainings that reached a good score and lost it again (a final score well below the curve's best).
+    late = []
+    good = 0.5 * max(final_score(list(c)) for cs in sets for c in cs.cs)  # "a good score": half the best final
+    for (path, cs) in entries:
+        for k, name in enumerate(cs.names):
+            c = cs.cs[k]
+            means = [np.nanmean(c[max(0, i - 10) : i]) for i in range(10, len(c) + 1)]
+            peak, end = max(means), means[-1]
+            if peak > good and end < 0.8 * peak:
+                late.append(f"{name} in {path.name} peaked at {peak:.4g} and ended at {end:.4g}")
+    if late:
+        lines += ["Trainings that lost a good score again before n_iters (PPO unlearning; the final-evaluation rule "
+                  "scores the policy the arm ends with): " + "; ".join(late) + ".", ""]
     return "\n".join(lines)
 
 
