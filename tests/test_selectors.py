@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import json
 import math
+import pickle
 
 import numpy as np
 import pytest
 
+from orso_warp.run_dir import json_safe
 from orso_warp.selectors import (
     D3RB,
     ED2RB,
@@ -407,7 +409,8 @@ def test_minus_inf_retires(name: str) -> None:
     sel.update(1, -math.inf)
     st = sel.state()
     assert st["retired"] == [False, True, False]
-    json.dumps(st, allow_nan=False)  # -inf mean is encoded, not a bare float
+    assert st["mean"][1] == -math.inf
+    json.dumps(json_safe(st), allow_nan=False)  # the history row: non-finite values as null
     assert sel.best_arm() is None  # the only valued arm crashed
     for _ in range(30):
         arm = sel.select()
@@ -446,7 +449,7 @@ def test_best_arm_rules_hand_computed() -> None:
         "mean": {"arm": 2, "mean": pytest.approx(10 / 3), "max": 4.0, "pulls": 3},
         "paper": {"arm": 1, "mean": 3.0, "max": 5.0, "pulls": 2},
     }
-    json.dumps(sel.best_arms(), allow_nan=False)
+    json.dumps(json_safe(sel.best_arms()), allow_nan=False)
     sel.retire(1)  # a quarantined arm is never called best
     assert sel.best_arm("paper") == 2 and sel.best_arm("mean") == 2
     with pytest.raises(ValueError, match="rule"):
@@ -485,15 +488,15 @@ def test_state_dict_round_trip_reproduces_future(name: str) -> None:
         a = make_selector(name, 4, seed=5, metric_range=metric_range, **kw)
         drive(a, 25, np.random.default_rng(1))
         a.retire(3)
-        blob = json.dumps(a.state_dict(), allow_nan=False)
+        blob = pickle.dumps(a.state_dict())  # as the checkpoint holds it (torch.save pickles)
         b = make_selector(name, 4, seed=999, **kw)  # metric_range and the range seen come from the state
-        b.load_state_dict(json.loads(blob))
-        assert b.state() == a.state() and b.metric_range == a.metric_range
+        b.load_state_dict(pickle.loads(blob))
+        assert json_safe(b.state()) == json_safe(a.state()) and b.metric_range == a.metric_range  # NaN != NaN
         assert b.metric_scale() == a.metric_scale()
     assert drive(a, 60, np.random.default_rng(2)) == drive(b, 60, np.random.default_rng(2))
     with pytest.raises(ValueError):
-        make_selector(name, 5, **kw).load_state_dict(json.loads(blob))
-    old = {k: v for k, v in json.loads(blob).items() if k != "seen"}  # written before issue 13
+        make_selector(name, 5, **kw).load_state_dict(pickle.loads(blob))
+    old = {k: v for k, v in pickle.loads(blob).items() if k != "seen"}  # written before issue 13
     with pytest.raises(ValueError, match="metric unit"):
         make_selector(name, 4, **kw).load_state_dict(old)
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from orso_warp.selectors.base import Selector, check_scale, dec, enc
+from orso_warp.selectors.base import Selector, check_scale
 
 
 @dataclass
@@ -90,16 +90,16 @@ class _Balancing(Selector):
     def _extra_state(self) -> dict:
         """d, phi and the current confidence widths b (None while any count < 2)."""
         b = self._widths()
-        return {"d": enc(self._d), "phi": enc(self._phi), "b": None if b is None else enc(b)}
+        return {"d": self._d.tolist(), "phi": self._phi.tolist(), "b": None if b is None else b.tolist()}
 
     def _extra_state_dict(self) -> dict:
         """d and phi."""
-        return {"d": enc(self._d), "phi": enc(self._phi)}
+        return {"d": self._d.tolist(), "phi": self._phi.tolist()}
 
     def _load_extra(self, extra: dict) -> None:
         """Restore d and phi."""
-        self._d = dec(extra["d"], np.float64)
-        self._phi = dec(extra["phi"], np.float64)
+        self._d = np.asarray(extra["d"], dtype=np.float64)
+        self._phi = np.asarray(extra["phi"], dtype=np.float64)
 
 
 class D3RB(_Balancing):

@@ -57,28 +57,6 @@ def weighted_step_utility(cs: list[float], gamma: float) -> float:
     return float((x[ok] * w[ok]).sum() / wsum)
 
 
-# --- JSON helpers: floats may be +-inf or NaN, which strict JSON cannot hold. ---------------------
-
-
-def enc(a: np.ndarray) -> list:
-    """Array -> JSON-safe list; non-finite floats become the strings 'inf', '-inf', 'nan'."""
-    if a.dtype.kind == "f":
-        return [float(v) if math.isfinite(v) else str(float(v)) for v in a.tolist()]
-    return a.tolist()
-
-
-def dec(v: list, dtype: type) -> np.ndarray:
-    """Inverse of :func:`enc`."""
-    if dtype is np.float64:
-        return np.array([float(x) for x in v], dtype=np.float64)
-    return np.array(v, dtype=dtype)
-
-
-def enc_float(v: float) -> float | str:
-    """Scalar version of :func:`enc`."""
-    return float(v) if math.isfinite(v) else str(float(v))
-
-
 def check_scale(scale: str) -> None:
     """Reject a ``scale`` constant outside :data:`SCALES`."""
     if scale not in SCALES:
@@ -242,7 +220,7 @@ class Selector(ABC):
         return self._argmax_valued(self._mean if rule == "mean" else self._max)
 
     def best_arms(self) -> dict[str, dict | None]:
-        """Every rule's best arm with its numbers, JSON-safe: {rule: {"arm", "mean", "max", "pulls"} | None}.
+        """Every rule's best arm with its numbers: {rule: {"arm", "mean", "max", "pulls"} | None}.
 
         ``mean`` is the arm's running-mean estimate, ``max`` its highest single-step utility (the
         runner adds the arm's highest per-iteration task metric, which the selector never sees).
@@ -256,32 +234,33 @@ class Selector(ABC):
         return out
 
     def state(self) -> dict:
-        """JSON-serializable per-arm internals for the history log."""
+        """Per-arm internals for the history log (plain lists; the log writes inf/NaN as null, run_dir.json_safe)."""
         _, unit = self.metric_scale()
         return {
             "name": self.name,
-            "mean": enc(self._mean),
-            "pulls": enc(self._pulls),
-            "count": enc(self._count),
-            "retired": enc(self._retired),
+            "mean": self._mean.tolist(),
+            "pulls": self._pulls.tolist(),
+            "count": self._count.tolist(),
+            "retired": self._retired.tolist(),
             "unit": unit,
             **self._extra_state(),
         }
 
     def state_dict(self) -> dict:
-        """Everything needed to resume exactly (JSON-serializable, RNG state included)."""
+        """Everything needed to resume exactly, RNG state included: plain Python lists and floats, inf and
+        NaN kept as floats (the checkpoint is a torch.save pickle, not JSON)."""
         return {
             "name": self.name,
             "num_arms": self.num_arms,
             "seed": self.seed,
             "constants": asdict(self.cfg),
             "metric_range": None if self.metric_range is None else list(self.metric_range),
-            "mean": enc(self._mean),
-            "count": enc(self._count),
-            "pulls": enc(self._pulls),
-            "max": enc(self._max),
-            "retired": enc(self._retired),
-            "seen": [enc_float(self._lo), enc_float(self._hi)],
+            "mean": self._mean.tolist(),
+            "count": self._count.tolist(),
+            "pulls": self._pulls.tolist(),
+            "max": self._max.tolist(),
+            "retired": self._retired.tolist(),
+            "seen": [float(self._lo), float(self._hi)],
             "rng": self._rng.bit_generator.state,
             "extra": self._extra_state_dict(),
         }
@@ -298,11 +277,11 @@ class Selector(ABC):
         self.seed = int(d["seed"])
         self.cfg = self.Config(**d["constants"])
         self.metric_range = _check_range(d["metric_range"])
-        self._mean = dec(d["mean"], np.float64)
-        self._count = dec(d["count"], np.int64)
-        self._pulls = dec(d["pulls"], np.int64)
-        self._max = dec(d["max"], np.float64)
-        self._retired = dec(d["retired"], bool)
+        self._mean = np.asarray(d["mean"], dtype=np.float64)
+        self._count = np.asarray(d["count"], dtype=np.int64)
+        self._pulls = np.asarray(d["pulls"], dtype=np.int64)
+        self._max = np.asarray(d["max"], dtype=np.float64)
+        self._retired = np.asarray(d["retired"], dtype=bool)
         self._lo, self._hi = (float(v) for v in d["seen"])
         self._rng = np.random.default_rng()
         self._rng.bit_generator.state = d["rng"]

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from orso_warp.selectors.base import Selector, check_count, check_scale, dec, enc
+from orso_warp.selectors.base import Selector, check_count, check_scale
 
 
 @dataclass
@@ -104,24 +104,24 @@ class EXP3(Selector):
         """p and w normalised to max 1."""
         alive = self._alive
         if not alive.any():
-            return {"p": enc(np.zeros(self.num_arms)), "w": enc(np.zeros(self.num_arms))}
+            return {"p": np.zeros(self.num_arms).tolist(), "w": np.zeros(self.num_arms).tolist()}
         logw = self._logw()
         w = np.where(alive, np.exp(logw - logw[alive].max()), 0.0)
-        return {"p": enc(self.probabilities()), "w": enc(w)}
+        return {"p": self.probabilities().tolist(), "w": w.tolist()}
 
     def _extra_state_dict(self) -> dict:
         """Raw gain sums and the cached step distribution."""
         return {
-            "sum_u": enc(self._sum_u),
-            "sum_n": enc(self._sum_n),
-            "p_step": None if self._p_step is None else enc(self._p_step),
+            "sum_u": self._sum_u.tolist(),
+            "sum_n": self._sum_n.tolist(),
+            "p_step": None if self._p_step is None else self._p_step.tolist(),
         }
 
     def _load_extra(self, extra: dict) -> None:
         """Restore gain sums and cached p."""
-        self._sum_u = dec(extra["sum_u"], np.float64)
-        self._sum_n = dec(extra["sum_n"], np.float64)
-        self._p_step = None if extra["p_step"] is None else dec(extra["p_step"], np.float64)
+        self._sum_u = np.asarray(extra["sum_u"], dtype=np.float64)
+        self._sum_n = np.asarray(extra["sum_n"], dtype=np.float64)
+        self._p_step = None if extra["p_step"] is None else np.asarray(extra["p_step"], dtype=np.float64)
 
 
 @dataclass
@@ -296,7 +296,7 @@ class Naive(Selector):
 
     def _extra_state(self) -> dict:
         """Max utility per arm."""
-        return {"max": enc(self._max)}
+        return {"max": self._max.tolist()}
 
     def _extra_state_dict(self) -> dict:
         """Max is already in the base state."""
