@@ -5,7 +5,7 @@
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
 # Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E
-# A-C ran on 2026-12-15 (docs/benchmarks.md); D and E are the next session's (not run yet).
+# A-C ran on 2026-12-15 (docs/benchmarks.md); D and E on 2026-12-17.
 set -u
 out=${1:?out dir}
 part=${2:?part A, B or C}
@@ -74,15 +74,31 @@ D)
   timeout 120 python experiments/bench_train.py --ks 8 --steps 3 --warmup 2 2>&1 | tee "$out/bench_train.txt"
   ;;
 E)
-  # 9. Issue 15's learning check (human reward, 40 iterations) and the guard's cost on the longer steps
+  # 9. Issue 15's learning check (human reward, 40 iterations) and issue 21's before/after curves
+  # (human-reward ant and humanoid, 300 iterations, on the tree before issue 21 -- dab63b1, carried as
+  # .dev-before: git archive dab63b1 orso_warp envs rewards -- and on this one). Eight processes share
+  # the card: these are learning curves, not timings.
   for t in ballbalance allegro_hand shadow_hand franka_cabinet; do
-    timeout 110 python -c "import sys
+    timeout 500 python -c "import sys
 from orso_warp.orso import Orso, OrsoConfig
 s = Orso(OrsoConfig(task=sys.argv[1], baseline='human', n_iters=40, budget=1, iters_per_step=4, progress=False,
                     run_dir=sys.argv[2], record_episodes=0)).run()
-print(sys.argv[1], 'score', s['task_score'], 'wall', s['wall_time_s'])" $t runs/learn_$t 2>&1 | tail -1 | tee -a "$out/learn_new.txt"
+print(sys.argv[1], 'score', s['task_score'], 'wall', s['wall_time_s'])" $t runs/learn_$t > "runs/learn_$t.log" 2>&1 &
   done
-  timeout 100 python experiments/bench_guard.py --tasks ant humanoid --worlds 4096 2>&1 | tail -8 | tee "$out/bench_guard_loco.txt"
+  site=${PYTHONPATH%%:*}
+  for t in ant humanoid; do
+    for label in before after; do
+      if [ $label = before ]; then tree=$PWD/.dev-before; commit=dab63b1; else tree=$PWD; commit=${ORSO_COMMIT:-unknown}; fi
+      ba="experiments/before_after.py --task $t --label $label --n-iters 300 --run-dir runs/ba_${t}_$label \
+          --out experiments/results/before_after/${t}_$label.json --commit $commit"
+      # python FILE puts the script's folder, not the working one, first on sys.path: PYTHONPATH picks the tree
+      (PYTHONPATH=$site:$tree timeout 520 python $ba > "runs/ba_${t}_$label.log" 2>&1 \
+        || PYTHONPATH=$site:$tree python $ba --collect-only >> "runs/ba_${t}_$label.log" 2>&1) &
+    done
+  done
+  wait
+  tail -n 3 runs/learn_*.log runs/ba_*.log | tee "$out/learn_new_and_before_after.txt"
+  tar czf "$out/before_after.tgz" experiments/results/before_after
   ;;
 esac
 ls -la "$out"
