@@ -18,19 +18,23 @@ card() {
   python -c "import torch, warp, mujoco_warp, rsl_rl; print('\ninstalled: torch', torch.__version__, 'warp', warp.__version__)"
   echo "commit ${ORSO_COMMIT:-unknown} (the host gets a copy of the tree: pass ORSO_COMMIT)"
 }
-curves() {  # task seed stop_after_s [n_iters]: measure (or continue) one curve set; the JSON goes to OUT
+curves() {  # task seed stop_after_s [n_iters [set]]: measure (or continue) one curve set; the JSON goes to OUT
+  # set: "shipped" (rewards/<task>/, the default) or a folder name under experiments/candidate_sets/
   python - "$@" <<'EOF'
 import sys
 from pathlib import Path
 from orso_warp.curves import CurvesConfig, measure_curves
 task, seed, stop = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
-n_iters = int(sys.argv[4]) if len(sys.argv) > 4 else None
-run = Path(f"runs/curves-{task}-s{seed}")
-out = f"experiments/results/curves/{task}_shipped_s{seed}.json"
+n_iters = int(sys.argv[4]) if len(sys.argv) > 4 and sys.argv[4] != "-" else None
+cset = sys.argv[5] if len(sys.argv) > 5 else "shipped"
+cands = None if cset == "shipped" else f"experiments/candidate_sets/{cset}"
+name = "shipped" if cset == "shipped" else cset.removeprefix(f"{task}_")
+run = Path(f"runs/curves-{task}-{name}-s{seed}" if cands else f"runs/curves-{task}-s{seed}")
+out = f"experiments/results/curves/{task}_{name}_s{seed}.json"
 if (run / "curves.json").is_file():
     r = measure_curves(CurvesConfig(stop_after_s=stop, progress=False), resume=str(run))
 else:
-    r = measure_curves(CurvesConfig(task=task, seed=seed, n_iters=n_iters, run_dir=str(run), out=out,
+    r = measure_curves(CurvesConfig(task=task, seed=seed, n_iters=n_iters, run_dir=str(run), out=out, candidates=cands,
                                     stop_after_s=stop, progress=False))
 print(task, seed, "iterations", r["iterations_done"], "/", r["n_iters"], "complete", r["complete"],
       "wall", r["wall_time_s"])
@@ -99,6 +103,14 @@ print(sys.argv[1], 'score', s['task_score'], 'wall', s['wall_time_s'])" $t runs/
   wait
   tail -n 3 runs/learn_*.log runs/ba_*.log | tee "$out/learn_new_and_before_after.txt"
   tar czf "$out/before_after.tgz" experiments/results/before_after
+  ;;
+F)
+  # 10. Issue 14: the parametric set of 16 (orso-warp generate --generator parametric -k 16 --seed 0, committed
+  # under experiments/candidate_sets/): cartpole to the end, then ant as far as the part's time goes
+  # (resumes in a later part on the same warm machine)
+  timeout 200 bash -c "$(declare -f curves); curves cartpole 0 170 - cartpole_parametric16" 2>&1 | tail -3 | tee "$out/curves_param.txt"
+  timeout 360 bash -c "$(declare -f curves); curves ant 0 330 - ant_parametric16" 2>&1 | tail -3 | tee -a "$out/curves_param.txt"
+  cp experiments/results/curves/*_parametric16_s0.json "$out/" 2>/dev/null
   ;;
 esac
 ls -la "$out"
