@@ -68,7 +68,24 @@ def on_grid(run, grid: np.ndarray) -> np.ndarray:
     return np.where(i >= 0, run.score["eval"][np.clip(i, 0, None)], np.nan)
 
 
-def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path) -> str:
+def seconds_per_env_step(task: str, device: str, results: Path, first: CurveSet) -> tuple[float, str]:
+    """Wall-clock of single-mode selection per env step on this card, and where the figure comes from.
+
+    In single mode every selection step trains one arm on the whole batch, so ORSO and naive pay the same per
+    env step; a live single-mode run on the same task and card measures it, switches and evaluation included.
+    Without one, the curve run's own rate stands in (K arms side by side on K times the worlds: a faster
+    rate than one arm on one block's worlds, so the axis then flatters every method alike)."""
+    for path in sorted((results / "live").glob(f"{task}_*.json")):
+        live = json.loads(path.read_text())
+        if live["mode"] == "single" and live["provenance"]["device"] == device:
+            summ = live["summary"]
+            return summ["wall_time_s"] / summ["env_steps"], f"the live single-mode run {path.name}"
+    rec = first.record
+    steps = rec["iterations_done"] * rec["env_steps_per_iter"] * len(rec["curves"])
+    return rec["wall_time_s"] / steps, "the curve run's own rate (no live single-mode run on this card)"
+
+
+def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path, results: Path) -> str:
     task, set_name, device = key
     sets = [cs for _, cs in entries]
     first = sets[0]
@@ -120,6 +137,9 @@ def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path) -> str:
         ax.plot(grid / full, ys.mean(0), "--", label=label)
     ax.axhline(np.mean(human), color="k", lw=0.5)
     ax.set_xlabel("env steps, in full trainings (n_iters x worlds x rollout)")
+    sec_per_step, sec_source = seconds_per_env_step(task, device, results, first)
+    wall = ax.secondary_xaxis("top", functions=(lambda x: x * full * sec_per_step, lambda t: t / (full * sec_per_step)))
+    wall.set_xlabel(f"wall-clock on {device}, s (single mode)", fontsize=8)
     ax.set_ylabel(f"task score of the picked arm ({first.record.get('metric', '')[:40]})")
     ax.set_title(f"{task} ({set_name}, {device}): replayed selection, mean, 95% CI")
     ax.legend(fontsize=7, ncol=2)
@@ -129,7 +149,9 @@ def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path) -> str:
     plt.close(fig)
     if task in REFERENCES:
         lines += [REFERENCES[task], ""]
-    lines += [f"![{task}]({plot.relative_to(docs)})", ""]
+    lines += [f"![{task}]({plot.relative_to(docs)})", "",
+              f"Top axis: wall-clock of single-mode selection on {device} at {1 / sec_per_step / 1e6:.2f} M env-steps/s, "
+              f"from {sec_source}; one full training takes {full * sec_per_step:.0f} s there.", ""]
     header = ["| method | " + " | ".join(f"B = {b}" for b in BUDGETS) + " |", "|---|" + "---|" * len(BUDGETS)]
     lines += [f"Task score ({first.record.get('metric', 'task metric')}) of the picked arm (the final evaluation's "
               f"pick) at budget B full trainings, mean ± 95% CI over {seeds} replay seeds x {len(sets)} curve "
@@ -222,7 +244,7 @@ def main(argv: list[str] | None = None) -> None:
     if not groups:
         parts += ["No complete curve set is committed yet: see `orso-warp curves` and docs/benchmarks.md.", ""]
     for key, entries in sorted(groups.items()):
-        parts.append(group_report(key, entries, args.seeds, plot_dir, args.docs))
+        parts.append(group_report(key, entries, args.seeds, plot_dir, args.docs, args.results))
     parts.append(live_report(args.results))
     (args.docs / "results.md").write_text("\n".join(parts))
     print(f"wrote {args.docs / 'results.md'} ({len(groups)} curve groups)")
