@@ -36,6 +36,7 @@ def main() -> None:
     p.add_argument("--iters-per-step", type=int, default=5)
     p.add_argument("--num-envs", type=int, default=4096)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--bank", default="batched", help="batched or stock (issue 18 compares the two banks' curves)")
     p.add_argument("--run-dir", required=True)
     p.add_argument("--out", required=True)
     p.add_argument("--commit", required=True, help="the commit of the tree on PYTHONPATH (device copies have no .git)")
@@ -44,7 +45,7 @@ def main() -> None:
     a = p.parse_args()
     wanted = dict(task=a.task, baseline="human", n_iters=a.n_iters, budget=1.0, iters_per_step=a.iters_per_step,
                   num_envs=a.num_envs, seed=a.seed, run_dir=a.run_dir, record_episodes=0, eval_episodes=0,
-                  bank="batched", progress=False)
+                  bank=a.bank, progress=False)
     # The older tree's config lacks some fields (eval_episodes, progress): pass only what it knows.
     known = {f.name for f in dataclasses.fields(OrsoConfig)}
     t0 = time.time()

@@ -100,6 +100,12 @@ print(sys.argv[1], 'score', s['task_score'], 'wall', s['wall_time_s'])" $t runs/
         || PYTHONPATH=$site:$tree python $ba --collect-only >> "runs/ba_${t}_$label.log" 2>&1) &
     done
   done
+  # issue 18: the same ant training on the stock rsl-rl bank (the "after" runs use the batched bank)
+  timeout 520 python experiments/before_after.py --task ant --label after-stock --bank stock --n-iters 300 \
+    --run-dir runs/ba_ant_after-stock --out experiments/results/before_after/ant_after-stock.json \
+    --commit ${ORSO_COMMIT:-unknown} > runs/ba_ant_after-stock.log 2>&1 || python experiments/before_after.py --task ant \
+    --label after-stock --bank stock --n-iters 300 --run-dir runs/ba_ant_after-stock --collect-only \
+    --out experiments/results/before_after/ant_after-stock.json --commit ${ORSO_COMMIT:-unknown} >> runs/ba_ant_after-stock.log 2>&1 &
   wait
   tail -n 3 runs/learn_*.log runs/ba_*.log | tee "$out/learn_new_and_before_after.txt"
   tar czf "$out/before_after.tgz" experiments/results/before_after
