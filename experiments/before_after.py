@@ -54,7 +54,7 @@ def main() -> None:
     rows = [json.loads(line) for line in (Path(a.run_dir) / "history.jsonl").read_text().splitlines() if line]
     curve = [[r["env_steps"], r["utility"][0]] for r in rows]
     src = Path(orso_warp.__file__).resolve().parent
-    result = {"task": a.task, "label": a.label, "seed": a.seed, "num_envs": a.num_envs, "n_iters": a.n_iters,
+    result = {"task": a.task, "label": a.label, "seed": a.seed, "bank": a.bank, "num_envs": a.num_envs, "n_iters": a.n_iters,
               "iters_per_step": a.iters_per_step, "wall_time_s": None if a.collect_only else round(wall, 1),
               "complete": not a.collect_only, "curve": curve,
               "final_task_score": summary.get("task_score"), "orso_warp_path": str(src),
