@@ -70,10 +70,10 @@ C)
   ;;
 D)
   # 7. Issue 15: the four new tasks' env loop vs physics only, overflows (new kernels compile here)
-  timeout 300 python experiments/bench_sim.py --tasks ballbalance allegro_hand shadow_hand franka_cabinet \
+  timeout 260 python experiments/bench_sim.py --tasks ballbalance allegro_hand shadow_hand franka_cabinet \
     --worlds 4096 8192 --steps 200 2>&1 | tee "$out/bench_sim_new.txt"
   # 8. Issue 18: where an iteration goes, and the whole loop against the env loop alone (humanoid)
-  timeout 150 python experiments/profile_iteration.py --task humanoid --bank batched 2>&1 | head -40 \
+  timeout 140 python experiments/profile_iteration.py --task humanoid --bank batched 2>&1 | head -40 \
     | tee "$out/profile_batched.txt"
   timeout 120 python experiments/bench_train.py --ks 8 --steps 3 --warmup 2 2>&1 | tee "$out/bench_train.txt"
   ;;
