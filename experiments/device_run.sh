@@ -82,8 +82,9 @@ E)
   # (human-reward ant and humanoid, 300 iterations, on the tree before issue 21 -- dab63b1, carried as
   # .dev-before: git archive dab63b1 orso_warp envs rewards -- and on this one). Eight processes share
   # the card: these are learning curves, not timings.
+  mkdir -p runs experiments/results/before_after
   for t in ballbalance allegro_hand shadow_hand franka_cabinet; do
-    timeout 500 python -c "import sys
+    timeout ${LEARN_TIMEOUT:-500} python -c "import sys
 from orso_warp.orso import Orso, OrsoConfig
 s = Orso(OrsoConfig(task=sys.argv[1], baseline='human', n_iters=40, budget=1, iters_per_step=4, progress=False,
                     run_dir=sys.argv[2], record_episodes=0)).run()
@@ -93,15 +94,15 @@ print(sys.argv[1], 'score', s['task_score'], 'wall', s['wall_time_s'])" $t runs/
   for t in ant humanoid; do
     for label in before after; do
       if [ $label = before ]; then tree=$PWD/.dev-before; commit=dab63b1; else tree=$PWD; commit=${ORSO_COMMIT:-unknown}; fi
-      ba="experiments/before_after.py --task $t --label $label --n-iters 300 --run-dir runs/ba_${t}_$label \
+      ba="experiments/before_after.py --task $t --label $label --n-iters ${BA_ITERS:-300} --run-dir runs/ba_${t}_$label \
           --out experiments/results/before_after/${t}_$label.json --commit $commit"
       # python FILE puts the script's folder, not the working one, first on sys.path: PYTHONPATH picks the tree
-      (PYTHONPATH=$site:$tree timeout 520 python $ba > "runs/ba_${t}_$label.log" 2>&1 \
+      (PYTHONPATH=$site:$tree timeout ${BA_TIMEOUT:-520} python $ba > "runs/ba_${t}_$label.log" 2>&1 \
         || PYTHONPATH=$site:$tree python $ba --collect-only >> "runs/ba_${t}_$label.log" 2>&1) &
     done
   done
   # issue 18: the same ant training on the stock rsl-rl bank (the "after" runs use the batched bank)
-  timeout 520 python experiments/before_after.py --task ant --label after-stock --bank stock --n-iters 300 \
+  timeout ${BA_TIMEOUT:-520} python experiments/before_after.py --task ant --label after-stock --bank stock --n-iters ${BA_ITERS:-300} \
     --run-dir runs/ba_ant_after-stock --out experiments/results/before_after/ant_after-stock.json \
     --commit ${ORSO_COMMIT:-unknown} > runs/ba_ant_after-stock.log 2>&1 || python experiments/before_after.py --task ant \
     --label after-stock --bank stock --n-iters 300 --run-dir runs/ba_ant_after-stock --collect-only \
@@ -117,6 +118,16 @@ F)
   timeout 200 bash -c "$(declare -f curves); curves cartpole 0 170 - cartpole_parametric16" 2>&1 | tail -3 | tee "$out/curves_param.txt"
   timeout 360 bash -c "$(declare -f curves); curves ant 0 330 - ant_parametric16" 2>&1 | tail -3 | tee -a "$out/curves_param.txt"
   cp experiments/results/curves/*_parametric16_s0.json "$out/" 2>/dev/null
+  ;;
+G)
+  # One call when the session has time for one: the timings first, alone on the card (issue 15's bench_sim
+  # at 4096 worlds, issue 12's bench_train on the locked versions), then E's learning checks and the
+  # before/after curves (200 iterations) side by side.
+  timeout 210 python experiments/bench_sim.py --tasks ballbalance allegro_hand shadow_hand franka_cabinet \
+    --worlds 4096 --steps 200 2>&1 | tee "$out/bench_sim_new.txt"
+  timeout 100 python experiments/bench_train.py --ks 8 --steps 3 --warmup 1 --cases one one_batched split_batched \
+    2>&1 | tee "$out/bench_train.txt"
+  BA_ITERS=200 BA_TIMEOUT=200 LEARN_TIMEOUT=200 bash "$0" "$out" E
   ;;
 esac
 ls -la "$out"
