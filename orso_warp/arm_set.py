@@ -17,7 +17,7 @@ from pathlib import Path
 
 import torch
 
-from orso_warp import rounds
+from orso_warp import distributed, rounds
 from orso_warp.candidates import (
     CandidateError,
     GuardedReward,
@@ -101,8 +101,10 @@ class ArmSet:
     def quarantine_failures(self, active: list[int]) -> list[int]:
         """Quarantine every active arm whose reward started failing (one host sync per arm); returns them."""
         newly = []
-        for k in active:
-            failure = self.guards[k].failure()
+        # Under torchrun a reward failing on one rank's worlds quarantines its arm on every rank.
+        failures = distributed.all_gather_object([self.guards[k].failure() for k in active])
+        for i, k in enumerate(active):
+            failure = next((f[i] for f in failures if f[i]), None)
             if failure and not self.stats[k].quarantined:
                 self.stats[k].quarantined = failure
                 log.error("arm %d (%s) quarantined: %s", k, self.stats[k].name, failure)
@@ -177,4 +179,18 @@ def load_round(rd: RunDir, r: int) -> list[RewardCandidate]:
     return pad(cands, int(info["num_arms"]))
 
 
-__all__ = ["UNUSED", "ArmSet", "ArmStats", "load_first_set", "load_round", "pad", "validation_args"]
+def shared_set(load: Callable[[], list[RewardCandidate]]) -> list[RewardCandidate]:
+    """``load()`` (which reads, validates and copies into the run folder) on rank 0 alone; the other
+    ranks of a torchrun run compile the same code (``distributed.py``). Placeholders come last (``pad``)."""
+    if not distributed.is_distributed():
+        return load()
+
+    def specs() -> list[tuple]:
+        cands = load()
+        return [(c.code, c.name, c.source, c.component_names) for c in cands if c.source != UNUSED] + [len(cands)]
+
+    *real, num_arms = distributed.from_rank0(specs)
+    return pad([candidate_from_code(*spec) for spec in real], num_arms)
+
+
+__all__ = ["UNUSED", "ArmSet", "ArmStats", "load_first_set", "load_round", "pad", "shared_set", "validation_args"]

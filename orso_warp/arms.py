@@ -31,6 +31,8 @@ from rsl_rl.algorithms import PPO
 from rsl_rl.storage import RolloutStorage
 from tensordict import TensorDict
 
+from orso_warp import distributed
+
 
 @dataclass
 class PPOConfig:
@@ -168,7 +170,13 @@ class StockArmBank(ArmBank):
 
     def _new_learner(self, obs: TensorDict) -> PPO:
         env_stub = SimpleNamespace(num_envs=self.num_envs, num_actions=self.num_actions)
-        return _quiet(PPO.construct_algorithm, obs, env_stub, self.cfg.rsl_rl_cfg(), self.device)
+        # Under torchrun: rsl-rl's own multi-GPU PPO (gradients and KL averaged, learning rate from rank 0,
+        # normaliser moments merged), every rank starting from rank 0's weights (distributed.py).
+        cfg = self.cfg.rsl_rl_cfg() | {"multi_gpu": distributed.rsl_rl_multi_gpu_cfg()}
+        learner = _quiet(PPO.construct_algorithm, obs, env_stub, cfg, self.device)
+        if learner.is_multi_gpu:
+            learner.broadcast_parameters()
+        return learner
 
     def reset_arm(self, arm: int) -> None:
         obs = self._obs_template.expand(self.num_envs).clone()

@@ -20,6 +20,7 @@ from types import SimpleNamespace
 import torch
 from tensordict import TensorDict
 
+from orso_warp import distributed
 from orso_warp.arms import ArmBank, PPOConfig
 from orso_warp.cuda_graphs import GraphedCall
 from orso_warp.slot_storage import SlotRolloutStorage
@@ -64,13 +65,21 @@ class BatchedArmBank(ArmBank):
         stream = torch.cuda.Stream(device=dev) if self.use_cuda_graphs else None
         hint = "Construct the bank with use_cuda_graphs=False to run the eager path."
 
-        def graphed(fn: Callable[[], None], name: str) -> GraphedCall[None]:
-            return GraphedCall(fn, f"BatchedArmBank.{name}", stream, enabled=self.use_cuda_graphs, hint=hint)
+        def graphed(fn: Callable[[], None], name: str, enabled: bool = True) -> GraphedCall[None]:
+            return GraphedCall(fn, f"BatchedArmBank.{name}", stream, enabled=self.use_cuda_graphs and enabled, hint=hint)
 
         self._g_act = graphed(self._act_impl, "act")
         self._g_step = graphed(self._process_impl, "process_env_step")
         self._g_returns = graphed(self._returns_impl, "compute_returns")
-        self._g_update = graphed(lambda: self.ppo.update(self.permutation_fn), "update")
+        # Under torchrun the update holds collectives (gradient, KL, normaliser): it runs eagerly there.
+        self._g_update = graphed(lambda: self.ppo.update(self.permutation_fn), "update",
+                                 enabled=not distributed.is_distributed())
+        self._broadcast_parameters()
+
+    def _broadcast_parameters(self) -> None:
+        """Every rank starts from rank 0's weights and normalisers (rsl-rl's ``broadcast_parameters``)."""
+        m = self.models
+        distributed.broadcast_tensors_([m.flat.detach(), *(t for nz in m.norm.values() for t in nz.values())])
 
     # -- checkpoints (rsl-rl format) ------------------------------------------------------------------
     def arm_state_dict(self, arm: int) -> dict:
@@ -116,6 +125,7 @@ class BatchedArmBank(ArmBank):
         """Fresh learner in arm ``arm`` (in place: captured graphs keep their addresses)."""
         self.models.reset_arm(arm)
         self.ppo.reset_arm(arm)
+        self._broadcast_parameters()
 
     def policy(self, arm: int) -> torch.nn.Module:
         """rsl-rl ``MLPModel`` actor with arm ``arm``'s weights and normaliser (usable without orso-warp)."""

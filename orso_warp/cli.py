@@ -12,6 +12,7 @@ from typing import Annotated, Literal
 
 import tyro
 
+from orso_warp import distributed
 from orso_warp.curves import CurvesConfig
 from orso_warp.generate.llm import LLMConfig
 from orso_warp.orso import Orso, OrsoConfig
@@ -126,6 +127,9 @@ def apply_preset(cfg: Train) -> Train:
 
 
 def run_train(cmd: Train) -> dict:
+    distributed.init_from_env()  # under torchrun: join the other processes (a no-op otherwise)
+    if not distributed.is_rank0():  # one copy of the INFO lines: rank 0's
+        logging.getLogger("orso_warp").setLevel(logging.WARNING)
     if cmd.resume:
         run = Orso.resume(cmd.resume)
     else:
@@ -133,13 +137,16 @@ def run_train(cmd: Train) -> dict:
         fields = {f.name for f in dataclasses.fields(OrsoConfig)}
         cfg = OrsoConfig(**{k: getattr(cmd, k) for k in fields})
         run = Orso(cfg)
-    print(f"[orso] run folder: {run.rd.path}  device: {run.device}  arms: {run.K} "
-          f"({', '.join(c.name for c in run.candidates)})", file=sys.stderr)
+    if distributed.is_rank0():
+        ranks = f"  processes: {run.world_size}" if run.world_size > 1 else ""
+        print(f"[orso] run folder: {run.rd.path}  device: {run.device}{ranks}  arms: {run.K} "
+              f"({', '.join(c.name for c in run.candidates)})", file=sys.stderr)
     try:
         summary = run.run()
     except Exception as e:  # its traceback is in RUN_DIR/run.log (Orso logs it)
         raise TrainingFailed(run.rd.path, run.step_index, e) from e
-    print(json.dumps(json_safe(summary), indent=2, default=str))  # as summary.json: NaN -> null
+    if distributed.is_rank0():
+        print(json.dumps(json_safe(summary), indent=2, default=str))  # as summary.json: NaN -> null
     return summary
 
 
@@ -240,7 +247,8 @@ def main(argv: list[str] | None = None) -> None:
         if debug:  # the error itself, with its full traceback
             raise (e.__cause__ if isinstance(e, TrainingFailed) else e) from None
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
-        print(f"orso-warp: error: {msg}", file=sys.stderr)
+        where = f" (rank {distributed.rank()} of {distributed.world_size()})" if distributed.is_distributed() else ""
+        print(f"orso-warp: error{where}: {msg}", file=sys.stderr)
         raise SystemExit(1 if isinstance(e, TrainingFailed) else 2) from None
 
 

@@ -5,7 +5,8 @@ inference mode, then compute_returns. Each step the env's per-world numbers are 
 sums with ``index_add_`` over ``slot_arm``: the episode metrics and lengths of the worlds whose
 episode ended, and, for a task whose metric is a per-step mean (``metric_reduction="mean"``), the
 per-step metric of every stable world-step. Worlds whose simulation diverged are counted per arm and
-excluded from every sum. The sums leave the device once per iteration (``host_stats``).
+excluded from every sum. The sums leave the device once per iteration (``host_stats``), summed over
+every rank's worlds under torchrun (so every rank sees the same numbers, ``distributed.py``).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDict
 
+from orso_warp import distributed
 from orso_warp.arms import ArmBank
 from orso_warp.env import OrsoEnv
 
@@ -74,8 +76,8 @@ class RolloutCollector:
         return obs
 
     def host_stats(self) -> list[ArmIteration]:
-        """The iteration's per-arm sums on the host: one transfer."""
-        host = self._sums[:, : self.num_arms].t().tolist()
+        """The iteration's per-arm sums over every rank's worlds, on the host: one transfer."""
+        host = distributed.all_reduce_sum_(self._sums)[:, : self.num_arms].t().tolist()
         return [ArmIteration(*row) for row in host]
 
 

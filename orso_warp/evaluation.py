@@ -5,7 +5,8 @@ utility and the highest running mean); ``best_arms`` answers all three for a run
 own block of ``episodes`` worlds, each world plays one episode to its end, and the arm's score is its
 task metric over those episodes, aggregated like a step utility (``utility.py``): for a per-step
 metric the mean over every control step of the episodes (so episode length cannot game it), for an
-episode-total metric the mean over the episodes. Diverged worlds are left out.
+episode-total metric the mean over the episodes. Diverged worlds are left out. Under torchrun every
+rank plays ``episodes`` episodes per arm on its own worlds and the sums are reduced over ranks.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import math
 
 import torch
 
+from orso_warp import distributed
 from orso_warp.arms import ArmBank
 from orso_warp.env import EnvConfig, OrsoEnv
 from orso_warp.task import Task
@@ -56,6 +58,7 @@ def evaluate_arms(task: Task, bank: ArmBank, arms: list[int], episodes: int, dev
     num = torch.zeros(len(arms), device=dev).index_add_(0, slot_block, total * keep)
     den = torch.zeros(len(arms), device=dev).index_add_(0, slot_block, (steps if per_step else torch.ones_like(total))
                                                         * keep)
+    num, den = distributed.all_reduce_sum_(num), distributed.all_reduce_sum_(den)
     return {k: (float(s / c) if c > 0 else math.nan) for k, s, c in zip(arms, num.tolist(), den.tolist())}
 
 
@@ -76,7 +79,8 @@ def best_arms(run) -> dict[str, dict | None]:
         score = d["max"] if rule == "paper" else d["mean"]
         curve = [v for _, v in stats[k].curve if math.isfinite(v)]
         out[rule] = d | {"name": stats[k].name, "score": score, "max_task_metric": max(curve, default=None)}
-    scores = evaluate_arms(run.task, run.bank, live, run.cfg.eval_episodes, run.device, run.cfg.seed + 7)
+    scores = evaluate_arms(run.task, run.bank, live, run.cfg.eval_episodes, run.device,
+                           distributed.rank_seed(run.cfg.seed + 7))
     finite = {k: v for k, v in scores.items() if math.isfinite(v)}
     if finite:
         k = max(finite, key=finite.get)

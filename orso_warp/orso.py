@@ -16,6 +16,8 @@ of its own episodes, never its reward (``utility.py``), the selector learns it, 
 - ``arms.py`` / ``batched_bank.py``  the K PPO learners; ``selectors.py`` the bandits
 
 Checkpointing is the composition of the parts' ``state_dict``s (``state_dict`` / ``load_state_dict``).
+Under torchrun one run spans several processes (``distributed.py``): every rank simulates its own
+worlds and holds every arm; rank 0 alone reads and writes the run folder.
 """
 
 from __future__ import annotations
@@ -30,8 +32,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from orso_warp import sandbox
-from orso_warp.arm_set import ArmSet, load_first_set, load_round
+from orso_warp import distributed, sandbox
+from orso_warp.arm_set import ArmSet, load_first_set, load_round, shared_set
 from orso_warp.arms import ArmBank, StockArmBank
 from orso_warp.candidates import RewardCandidate, check_integrity
 from orso_warp.collector import RolloutCollector
@@ -54,6 +56,9 @@ class Orso:
 
     def __init__(self, cfg: OrsoConfig, run_dir: RunDir | None = None, resuming: bool = False, start_round: int = 0):
         cfg.validate()
+        if distributed.init_from_env() and cfg.generator != "none":
+            raise ValueError("--generator (new candidate sets within a run) is not supported under torchrun yet")
+        self.world_size = distributed.world_size()
         self.task = get_task(cfg.task)
         self.cfg = cfg = cfg.for_task(self.task)
         if run_dir is None:
@@ -61,11 +66,9 @@ class Orso:
             name = cfg.baseline if cfg.baseline != "none" else f"{cfg.selector}-{cfg.mode}"
             run_dir = RunDir(Path(cfg.run_dir or f"runs/{self.task.name}-{name}-{stamp}"))
         self.rd = run_dir.create()
-        self._log_handler = attach_run_log(self.rd)
+        self._log_handler = attach_run_log(self.rd) if distributed.is_rank0() else None
         if not resuming:
-            if self.rd.config.exists():
-                raise FileExistsError(f"{self.rd.path} already holds a run; use --resume or another --run-dir")
-            atomic_write_json(self.rd.config, cfg.to_dict())
+            distributed.from_rank0(self._write_config)
         if cfg.generator == "llm" and cfg.rounds > 1 and not resuming:
             from orso_warp.generate.llm import ChatClient, LLMError
 
@@ -76,25 +79,33 @@ class Orso:
 
         torch.manual_seed(cfg.seed)
         self.rounds = Rounds(start_round)
-        cands = load_first_set(cfg, self.task, self.rd, resuming) if start_round == 0 else load_round(self.rd, start_round)
+        cands = shared_set(lambda: load_first_set(cfg, self.task, self.rd, resuming) if start_round == 0
+                           else load_round(self.rd, start_round))
         self.K = len(cands)
-        self.env = OrsoEnv(self.task, EnvConfig(num_envs=cfg.num_envs, device=cfg.device, seed=cfg.seed))
+        self.env = OrsoEnv(self.task, EnvConfig(num_envs=cfg.num_envs, device=distributed.local_device(cfg.device),
+                                                seed=distributed.rank_seed(cfg.seed)))
         self.device = self.env.device
-        if not resuming:
-            atomic_write_json(self.rd.provenance, provenance(str(self.device)))
+        if not resuming and distributed.is_rank0():
+            atomic_write_json(self.rd.provenance, provenance(str(self.device)) | {"world_size": self.world_size})
         self.arms = ArmSet(cands, self.device, self._new_window, start_round)
         self.bank = self._make_bank()
+        distributed.seed_rank_streams(cfg.seed)  # the same initial weights on every rank, then each its own noise
         self.selector = self._make_selector()
         self.slots = SlotAllocator(self.env, self.K, cfg.mode, cfg.num_blocks)
         self.collector = RolloutCollector(self.env, self.K, cfg.ppo.num_steps_per_env)
-        self.log = RunLogger(self.rd, self.task.name, cfg.selector)
+        self.log = RunLogger(self.rd, self.task.name, cfg.selector, write=distributed.is_rank0())
         self.obs = self.env.get_observations()
 
-        self.iter_env_steps = cfg.num_envs * cfg.ppo.num_steps_per_env
+        self.iter_env_steps = self.world_size * cfg.num_envs * cfg.ppo.num_steps_per_env  # every rank's worlds
         self.budget_env_steps = int(cfg.budget * cfg.n_iters * self.iter_env_steps)
         self.total_env_steps = 0
         self.step_index = 0
         self.wall_time = 0.0
+
+    def _write_config(self) -> None:
+        if self.rd.config.exists():
+            raise FileExistsError(f"{self.rd.path} already holds a run; use --resume or another --run-dir")
+        atomic_write_json(self.rd.config, self.cfg.to_dict())
 
     def _new_window(self) -> MetricWindow:
         cfg = self.cfg
@@ -142,9 +153,9 @@ class Orso:
 
         start, last_step_s = time.monotonic(), 0.0
         limit = self.cfg.stop_after_s
-        with RunProgress(self, enabled=self.cfg.progress) as progress, logged_failure(self):
+        with RunProgress(self, enabled=self.cfg.progress and distributed.is_rank0()) as progress, logged_failure(self):
             while self.total_env_steps < self.budget_env_steps:
-                if limit is not None and time.monotonic() - start + 1.2 * last_step_s > limit:
+                if limit is not None and distributed.any_rank(time.monotonic() - start + 1.2 * last_step_s > limit):
                     log.info("stopping before the %g s limit after step %d; resume with --resume %s", limit,
                              self.step_index - 1, self.rd.path)
                     return {"stopped": "time limit", "selection_steps": self.step_index,
@@ -159,6 +170,8 @@ class Orso:
                 try:
                     row = self.selection_step()
                 except sandbox.TamperError as e:  # torch itself could not be restored: nothing can be trusted
+                    if distributed.is_distributed():
+                        raise  # this process ends; torchrun stops the others (distributed.py)
                     log.error("stopping: %s (the checkpoint of step %d is kept)", e, self.step_index - 1)
                     break
                 last_step_s = time.perf_counter() - t0
@@ -189,7 +202,7 @@ class Orso:
             its = self.collector.host_stats()  # one transfer per iteration
             for k in active:
                 st, it, n_slots = stats[k], its[k], slices[k].stop - slices[k].start
-                st.env_steps += n_slots * cfg.ppo.num_steps_per_env
+                st.env_steps += self.world_size * n_slots * cfg.ppo.num_steps_per_env
                 st.iterations += n_slots / cfg.num_envs
                 st.unstable += int(it.unstable)
                 unstable[k] += int(it.unstable)
@@ -238,7 +251,7 @@ class Orso:
         pending = np.zeros(self.K, dtype=np.int64)
         for _ in range(self.slots_blocks):
             pending[self.selector.select(pending if self.cfg.mode == "split" else None)] += 1
-        return pending
+        return distributed.same_on_every_rank(pending, "allocation")  # every rank applies it to its worlds
 
     def _allocate(self, blocks: np.ndarray) -> list[slice | None]:
         """Bind slots, rewards and learners to the arms of this step."""
@@ -277,7 +290,9 @@ class Orso:
 
     # -- checkpoints --------------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        """Everything needed to continue after this step exactly as if never interrupted."""
+        """Everything needed to continue after this step exactly as if never interrupted. Under torchrun:
+        rank 0's, with every other rank's own part (``rank_state``) under "other_ranks"."""
+        ranks = distributed.gather_to_rank0(self.rank_state())
         return {
             "step_index": self.step_index,
             "total_env_steps": self.total_env_steps,
@@ -285,15 +300,27 @@ class Orso:
             "selector": self.selector.state_dict(),
             "arms": self.arms.state_dict(),
             "bank": [self.bank.arm_state_dict(k) for k in range(self.K)],
+            **self.rank_state(),
+            "rounds": self.rounds.state_dict(),
+            "world_size": self.world_size,
+            "other_ranks": ranks[1:] if ranks else None,
+        }
+
+    def rank_state(self) -> dict:
+        """What differs between the ranks of a torchrun run: their worlds and random streams."""
+        return {
             "env_state": {k: v.cpu() for k, v in self.env.get_state().items()},
             "env_generator": self.env.generator.get_state(),
             "slots": self.slots.state_dict(),
             "torch_rng": torch.get_rng_state(),
             "cuda_rng": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None,
-            "rounds": self.rounds.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> None:
+        if state.get("world_size", 1) != self.world_size:
+            raise ValueError(f"{self.rd.path} was checkpointed by {state.get('world_size', 1)} processes and each "
+                             f"one's worlds are in it: resume it with as many (torchrun --nproc-per-node/--nnodes), "
+                             f"not {self.world_size}")
         self.step_index = state["step_index"]
         self.total_env_steps = state["total_env_steps"]
         self.wall_time = state["wall_time"]
@@ -301,19 +328,23 @@ class Orso:
         self.arms.load_state_dict(state["arms"])
         for k, sd in enumerate(state["bank"]):
             self.bank.load_arm_state_dict(k, sd)
-        self.env.set_state({k: v.to(self.device) for k, v in state["env_state"].items()})
-        self.env.generator.set_state(state["env_generator"])
-        self.slots.load_state_dict(state["slots"])
-        torch.set_rng_state(state["torch_rng"])
-        if state["cuda_rng"] is not None:
-            torch.cuda.set_rng_state_all(state["cuda_rng"])
+        own = state if distributed.rank() == 0 else state["other_ranks"][distributed.rank() - 1]
+        self.env.set_state({k: v.to(self.device) for k, v in own["env_state"].items()})
+        self.env.generator.set_state(own["env_generator"])
+        self.slots.load_state_dict(own["slots"])
+        torch.set_rng_state(own["torch_rng"])
+        if own["cuda_rng"] is not None:
+            torch.cuda.set_rng_state_all(own["cuda_rng"])
         self.obs = self.env.get_observations()
         self.rounds.load_state_dict(state["rounds"])
         self.log.resume(self.step_index)
 
     def save(self) -> None:
-        """state.pt, then one rsl-rl checkpoint per live arm (each file written atomically)."""
-        atomic_torch_save(self.rd.state, self.state_dict())
+        """state.pt, then one rsl-rl checkpoint per live arm (each file written atomically; rank 0 only)."""
+        state = self.state_dict()  # every rank: it gathers their own parts
+        if not distributed.is_rank0():
+            return
+        atomic_torch_save(self.rd.state, state)
         for k in range(self.K):
             if k in self.arms.unused():
                 continue
@@ -330,10 +361,15 @@ class Orso:
     def resume(cls, run_dir: str | Path, **overrides) -> Orso:
         """Continue a run from its last completed selection step (a kill mid-step loses only that step)."""
         rd = RunDir(run_dir)
-        if not rd.exists():
-            raise FileNotFoundError(f"no run to resume in {run_dir} (config.json missing)")
-        cfg = OrsoConfig.from_dict(json.loads(rd.config.read_text()) | overrides)
-        state = torch.load(rd.state, weights_only=False) if rd.state.is_file() else None
+        distributed.init_from_env()
+
+        def read() -> tuple[dict, dict | None]:  # rank 0 reads; under torchrun every rank gets it
+            if not rd.exists():
+                raise FileNotFoundError(f"no run to resume in {run_dir} (config.json missing)")
+            return json.loads(rd.config.read_text()), torch.load(rd.state, weights_only=False) if rd.state.is_file() else None
+
+        config, state = distributed.from_rank0(read)
+        cfg = OrsoConfig.from_dict(config | overrides)
         # The current candidate set is re-read from its round's folder (round 0: candidates/).
         run = cls(cfg, rd, resuming=True, start_round=state["rounds"]["round"] if state else 0)
         if state is not None:
@@ -349,7 +385,7 @@ class Orso:
         if best is None:
             log.error("every arm was quarantined: no reward candidate to report (see summary.json arms)")
             best = dict.fromkeys(("arm", "name", "round", "estimate", "checkpoint", "last_utility", "score_max"))
-        elif best["round"] == self.round:
+        elif best["round"] == self.round and distributed.is_rank0():
             self.rounds.save_best(self, best)
         summary = {
             "task": self.task.name,
@@ -380,9 +416,10 @@ class Orso:
         }
         if best["name"] is None:
             summary["no_best"] = "every arm was quarantined"
-        summary.update(human_normalised(summary["task_score"], self.cfg.human_run, self.cfg.sparse_run))
+        if distributed.is_rank0():  # the baselines' folders are read where the run folder is
+            summary.update(human_normalised(summary["task_score"], self.cfg.human_run, self.cfg.sparse_run))
         self.log.finish(summary, self.arms.stats)
-        if self.cfg.record_episodes > 0 and best["name"] is not None:
+        if self.cfg.record_episodes > 0 and best["name"] is not None and distributed.is_rank0():
             from orso_warp.record import record_arm, record_checkpoint
 
             if best["round"] == self.round:
@@ -394,9 +431,10 @@ class Orso:
 
     def close(self) -> None:
         self.log.close()
-        logging.getLogger("orso_warp").removeHandler(self._log_handler)
-        self._log_handler.close()
-        shutil.rmtree(self.rd.path / "validation" / "tmp", ignore_errors=True)
+        if self._log_handler is not None:  # rank 0's
+            logging.getLogger("orso_warp").removeHandler(self._log_handler)
+            self._log_handler.close()
+            shutil.rmtree(self.rd.path / "validation" / "tmp", ignore_errors=True)
 
 
 __all__ = ["Orso", "OrsoConfig", "human_normalised"]

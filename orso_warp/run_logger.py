@@ -13,21 +13,26 @@ import json
 import logging
 from pathlib import Path
 
+from orso_warp import distributed
 from orso_warp.run_dir import RunDir, atomic_write_json, json_safe
 
 
 class RunLogger:
     """The run folder's logs; ``history`` is the list of rows written so far."""
 
-    def __init__(self, rd: RunDir, task_name: str, selector: str):
+    def __init__(self, rd: RunDir, task_name: str, selector: str, write: bool = True):
         self.rd = rd
         self.task_name = task_name
         self.selector = selector
+        self.write = write
+        """False: keep ``history`` in memory, write nothing (the ranks but rank 0 of a torchrun run)."""
         self.history: list[dict] = []
         self._tb = None
 
     def iteration(self, arm: int, name: str, env_steps: int, cs: float, losses: dict, comps: dict) -> None:
         """TensorBoard scalars of one arm after one PPO iteration, at the run's env-step count."""
+        if not self.write:
+            return
         if self._tb is None:
             from torch.utils.tensorboard import SummaryWriter
 
@@ -42,12 +47,14 @@ class RunLogger:
     def step(self, row: dict) -> None:
         """A finished selection step: its history row, and the timeline redrawn."""
         self.history.append(row)
-        self.rd.append_history(row)
-        self._write_timeline()
+        if self.write:
+            self.rd.append_history(row)
+            self._write_timeline()
 
     def resume(self, num_steps: int) -> None:
-        """Keep the rows of the first ``num_steps`` steps (those the checkpoint covers)."""
-        self.history = self.rd.truncate_history(num_steps)
+        """Keep the rows of the first ``num_steps`` steps (those the checkpoint covers); rank 0's rows on
+        every rank of a torchrun run."""
+        self.history = distributed.from_rank0(lambda: self.rd.truncate_history(num_steps))
 
     def _write_timeline(self) -> None:
         from orso_warp.mcap_log import write_timeline
@@ -62,6 +69,8 @@ class RunLogger:
 
     def finish(self, summary: dict, arms: list) -> None:
         """summary.json and plot.png."""
+        if not self.write:
+            return
         atomic_write_json(self.rd.summary, json_safe(summary))
         from orso_warp.plots import plot_run
 

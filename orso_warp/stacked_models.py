@@ -18,6 +18,7 @@ from rsl_rl.models import MLPModel
 from rsl_rl.utils import resolve_nn_activation
 from tensordict import TensorDict
 
+from orso_warp import distributed
 from orso_warp.arms import PPOConfig
 
 if TYPE_CHECKING:
@@ -206,9 +207,10 @@ class StackedActorCritic:
             mean_x = storage.arm_sum_slots(x.sum(0)) / cnt
             d = x - torch.cat([mean_x, mean_x.new_zeros(1, mean_x.shape[1])])[storage.slot_arm]
             var_x = storage.arm_sum_slots((d * d).sum(0)) / cnt
+            n_x, mean_x, var_x = distributed.merge_moments(count_x, mean_x, var_x)  # every rank's rollout
             nz = self.norm[net]
-            count = nz["count"] + count_x
-            rate = (count_x / count.clamp(min=1))[:, None]
+            count = nz["count"] + n_x
+            rate = (n_x / count.clamp(min=1))[:, None]
             delta_mean = mean_x - nz["mean"]
             new_mean = nz["mean"] + rate * delta_mean
             new_var = nz["var"] + rate * (var_x - nz["var"] + delta_mean * (mean_x - new_mean))

@@ -5,7 +5,8 @@ Per arm, as rsl-rl's ``PPO.update`` on its own learner: ``num_learning_epochs`` 
 minibatch; clipped surrogate and clipped value losses; actor and critic gradient norms clipped
 separately; Adam (torch.optim.Adam's single-tensor math) with per-arm step counts and learning rates;
 then the arm's observation normaliser updated from its whole rollout. Arms without slots are left
-exactly as they were (every write is masked by ``storage.arm_active``).
+exactly as they were (every write is masked by ``storage.arm_active``). Under torchrun the gradient
+and the KL means are averaged over ranks, as rsl-rl's multi-GPU PPO does (``distributed.py``).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from collections.abc import Callable
 
 import torch
 
+from orso_warp import distributed
 from orso_warp.arms import PPOConfig
 from orso_warp.slot_storage import SlotRolloutStorage
 from orso_warp.stacked_models import ENTROPY_CONST, StackedActorCritic, log_prob
@@ -107,7 +109,7 @@ class StackedPPO:
                         var_ratio = (old_std / std).pow(2)
                         t1 = ((mb_mu[i] - mu) / std).pow(2)
                         kl = (0.5 * (var_ratio + t1 - 1 - var_ratio.log())).sum(-1)
-                        kl_mean = self._arm_mean(kl, mb_mask[i], i)
+                        kl_mean = distributed.average_(self._arm_mean(kl, mb_mask[i], i))  # ranks keep one lr
                         lr = self.learning_rate
                         hi = active & (kl_mean > cfg.desired_kl * 2.0)
                         lo = active & (kl_mean < cfg.desired_kl / 2.0) & (kl_mean > 0.0)
@@ -127,6 +129,7 @@ class StackedPPO:
                 entropy = (ENTROPY_CONST + m.arm_std(m.flat).log()).sum(-1)
                 loss = surrogate_loss + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
                 (grad,) = torch.autograd.grad((loss * active).sum(), m.flat)
+                distributed.average_(grad)  # every rank holds every arm with the same slots (split mode too)
 
                 with torch.no_grad():
                     self._clip_and_step(grad, Pa, b1, b2)
