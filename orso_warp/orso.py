@@ -317,10 +317,6 @@ class Orso:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        if state.get("world_size", 1) != self.world_size:
-            raise ValueError(f"{self.rd.path} was checkpointed by {state.get('world_size', 1)} processes and each "
-                             f"one's worlds are in it: resume it with as many (torchrun --nproc-per-node/--nnodes), "
-                             f"not {self.world_size}")
         self.step_index = state["step_index"]
         self.total_env_steps = state["total_env_steps"]
         self.wall_time = state["wall_time"]
@@ -369,6 +365,10 @@ class Orso:
             return json.loads(rd.config.read_text()), torch.load(rd.state, weights_only=False) if rd.state.is_file() else None
 
         config, state = distributed.from_rank0(read)
+        saved = state.get("world_size", 1) if state else distributed.world_size()
+        if saved != distributed.world_size():  # each rank's worlds are in the checkpoint
+            raise ValueError(f"{run_dir} was checkpointed by {saved} processes: resume it with as many (torchrun "
+                             f"--nproc-per-node, --nnodes), not {distributed.world_size()}")
         cfg = OrsoConfig.from_dict(config | overrides)
         # The current candidate set is re-read from its round's folder (round 0: candidates/).
         run = cls(cfg, rd, resuming=True, start_round=state["rounds"]["round"] if state else 0)

@@ -1,0 +1,185 @@
+"""One ORSO run over 2 processes (torchrun, gloo, CPU): small cartpole runs, a few worlds and iterations.
+
+What a 2-process run over 2N distinct worlds cannot share with a 1-process run over 2N worlds is its
+random streams: each rank seeds its worlds, action noise and minibatches with its own seed, and (as in
+rsl-rl's multi-GPU PPO) normalises advantages over its own rollout. Their utilities agree in
+distribution, not in value, and a small run is far too noisy to test that. What the reductions must
+guarantee is exact: the distributed update equals the one-process update on the union of the ranks'
+data. So the ranks are made to simulate the same N worlds with the same streams (the test hook
+``distributed.SAME_WORLDS_ENV``): the union is N worlds twice, whose gradients, KL, normaliser moments
+and metric sums are those of the N worlds, and the 2-process run must reproduce the 1-process
+N-world run: the same allocations, the same utilities to 1e-6 relative (float rounding of the
+merges; they come out equal), twice the env steps. The distinct-world run is checked for what it
+must share: one decision per step on both ranks, identical parameters after every update, one
+history, the env-step accounting of a 1-process 2N-world run, and a resume after a kill.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from orso_warp import distributed
+from orso_warp.arms import PPOConfig
+from orso_warp.orso import Orso, OrsoConfig
+
+ROOT = Path(__file__).parents[1]
+WORKER = Path(__file__).parent / "dist_worker.py"
+TORCHRUN = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2"]
+SHIPPED = ROOT / "rewards" / "cartpole"
+N = 16
+"""Worlds per rank."""
+
+
+def small_cfg(run_dir: Path, candidates: Path, **kw) -> OrsoConfig:
+    base = dict(task="cartpole", candidates=str(candidates), num_envs=N, n_iters=6, budget=1.0, iters_per_step=1,
+                device="cpu", run_dir=str(run_dir), progress=False, record_episodes=0, eval_episodes=2,
+                validation_envs=8, validation_steps=10,
+                ppo=PPOConfig(num_steps_per_env=8, hidden_dims=(32, 32), num_learning_epochs=2, num_mini_batches=2))
+    return OrsoConfig(**(base | kw))
+
+
+def env() -> dict:
+    e = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]), OMP_NUM_THREADS="1")
+    e.pop(distributed.SAME_WORLDS_ENV, None)
+    return e
+
+
+def utilities(rows: list) -> np.ndarray:
+    return np.array([[np.nan if u is None else u for u in r] for r in rows], dtype=float)
+
+
+def records(out: Path) -> list[dict]:
+    return [json.loads((out / f"rank{r}.json").read_text()) for r in range(2)]
+
+
+def history(rd: Path) -> list[dict]:
+    return [json.loads(line) for line in (rd / "history.jsonl").read_text().splitlines() if line.strip()]
+
+
+@pytest.fixture(scope="module")
+def candidates(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("cands")
+    for name in ("human", "action_cost_only", "tilt_seeker"):
+        (folder / f"{name}.py").write_text((SHIPPED / f"{name}.py").read_text())
+    return folder
+
+
+@pytest.fixture(scope="module")
+def cases(tmp_path_factory, candidates) -> dict[str, tuple[OrsoConfig, Path]]:
+    """The runs of the one torchrun launch below: {name: (config, records folder)}."""
+    tmp = tmp_path_factory.mktemp("dist")
+    return {
+        "same_stock_single": (small_cfg(tmp / "r_same_stock", candidates), tmp / "o_same_stock"),
+        "same_batched_split": (small_cfg(tmp / "r_same_batched", candidates, bank="batched", mode="split",
+                                         num_blocks=4), tmp / "o_same_batched"),
+        "distinct": (small_cfg(tmp / "r_distinct", candidates), tmp / "o_distinct"),
+    }
+
+
+@pytest.fixture(scope="module")
+def two_ranks(cases, tmp_path_factory) -> dict[str, list[dict]]:
+    """One torchrun launch (2 processes) running every case in turn; {name: [rank 0's record, rank 1's]}."""
+    spec = [{"config": cfg.to_dict(), "out": str(out), "same_worlds": name.startswith("same")}
+            for name, (cfg, out) in cases.items()]
+    runs = tmp_path_factory.mktemp("spec") / "runs.json"
+    runs.write_text(json.dumps(spec))
+    proc = subprocess.run([*TORCHRUN, str(WORKER), "--runs", str(runs)], env=env(), capture_output=True, text=True,
+                          timeout=900)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return {name: records(out) for name, (_, out) in cases.items()}
+
+
+@pytest.mark.parametrize("case", ["same_stock_single", "same_batched_split"])
+def test_two_ranks_on_the_same_worlds_reproduce_one_process(two_ranks, cases, case, tmp_path):
+    """The reductions are exact: 2 ranks simulating the same N worlds = 1 process on N worlds."""
+    from dist_worker import run_and_record
+
+    cfg, _ = cases[case]
+    one = run_and_record(replace(cfg, run_dir=str(tmp_path / "one")), tmp_path / "out")
+    for rec in two_ranks[case]:
+        assert rec["world_size"] == 2
+        assert rec["allocations"] == one["allocations"]
+        np.testing.assert_allclose(utilities(rec["utilities"]), utilities(one["utilities"]), rtol=1e-6)
+        assert rec["env_steps"] == [2 * s for s in one["env_steps"]]
+        assert rec["param_checks"] == len(one["allocations"]) and rec["max_param_diff"] == 0.0
+    assert two_ranks[case][0]["summary"]["best"]["eval"] == one["summary"]["best"]["eval"]
+
+
+def test_two_ranks_one_decision_one_history(two_ranks, cases):
+    """Distinct worlds per rank: the same selections on both ranks, identical arms after every update,
+    one history.jsonl (rank 0's), and the env steps of a 1-process run over 2N worlds."""
+    cfg, _ = cases["distinct"]
+    r0, r1 = two_ranks["distinct"]
+    assert r0["allocations"] == r1["allocations"]
+    np.testing.assert_array_equal(utilities(r0["utilities"]), utilities(r1["utilities"]))
+    assert r0["param_checks"] == r1["param_checks"] == len(r0["allocations"]) == cfg.n_iters
+    assert r0["max_param_diff"] == r1["max_param_diff"] == 0.0
+    rows = history(Path(cfg.run_dir))
+    assert [r["allocation"] for r in rows] == r0["allocations"]  # written once, by rank 0
+    assert [r["step"] for r in rows] == list(range(cfg.n_iters))
+    per_iter = 2 * N * cfg.ppo.num_steps_per_env
+    assert r0["env_steps"] == [per_iter * (i + 1) for i in range(cfg.n_iters)]
+    assert r0["summary"]["env_steps"] == r0["summary"]["budget_env_steps"] == cfg.n_iters * per_iter
+    state = torch.load(Path(cfg.run_dir) / "state.pt", weights_only=False)
+    assert state["world_size"] == 2 and len(state["other_ranks"]) == 1
+    assert json.loads((Path(cfg.run_dir) / "provenance.json").read_text())["world_size"] == 2
+    # The ranks simulate different worlds: their parked sim states differ.
+    assert not torch.equal(state["env_state"]["sim/qpos"], state["other_ranks"][0]["env_state"]["sim/qpos"])
+
+
+def _worker_pids(launcher: int) -> dict[int, int]:
+    """{rank: pid} of a torchrun launcher's worker processes."""
+    out = {}
+    for child in Path(f"/proc/{launcher}/task").glob("*/children"):
+        for pid in child.read_text().split():
+            environ = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+            ranks = [e for e in environ if e.startswith(b"RANK=")]
+            if ranks:
+                out[int(ranks[0][5:])] = int(pid)
+    return out
+
+
+def test_killed_rank_ends_the_job_and_resume_reproduces_the_rest(two_ranks, cases, tmp_path):
+    """SIGKILL of rank 1 mid-run ends the whole job (torchrun stops rank 0 and fails); the last checkpoint
+    loads, a 1-process resume is refused, and a 2-process resume reproduces the uninterrupted run."""
+    cfg, _ = cases["distinct"]
+    killed = tmp_path / "killed"
+    runs = tmp_path / "runs.json"
+    runs.write_text(json.dumps([{"config": replace(cfg, run_dir=str(killed)).to_dict(), "out": str(tmp_path / "o")}]))
+    proc = subprocess.Popen([*TORCHRUN, str(WORKER), "--runs", str(runs)], env=env(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.time() + 600
+        while time.time() < deadline and not ((killed / "history.jsonl").is_file() and len(history(killed)) >= 2):
+            time.sleep(0.05)
+        os.kill(_worker_pids(proc.pid)[1], signal.SIGKILL)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode != 0 and "rank      : 1" in err and "SIGKILL" in err, err[-3000:]
+    before = history(killed)
+    assert 2 <= len(before) < cfg.n_iters, "the kill must land mid-run"
+    state = torch.load(killed / "state.pt", weights_only=False)  # whole: written atomically
+    assert len(before) - 1 <= state["step_index"] <= len(before)  # a row is written just before its checkpoint
+
+    with pytest.raises(ValueError, match="checkpointed by 2 processes"):
+        Orso.resume(killed)
+    resumed = subprocess.run([*TORCHRUN, "-m", "orso_warp.cli", "train", "--resume", str(killed)], env=env(),
+                             capture_output=True, text=True, timeout=900)
+    assert resumed.returncode == 0, resumed.stderr[-4000:]
+    full, after = two_ranks["distinct"][0], history(killed)
+    assert [r["allocation"] for r in after] == full["allocations"]
+    np.testing.assert_allclose(utilities([r["utility"] for r in after]), utilities(full["utilities"]), rtol=1e-6)
+    assert [r["allocation"] for r in before] == [r["allocation"] for r in after[: len(before)]]
