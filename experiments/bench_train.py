@@ -11,17 +11,23 @@ Same env, same batch, same run: each case builds an ``Orso`` run and times whole
 
     python experiments/bench_train.py                        # humanoid, 4096 envs, K = 8 and 16
     python experiments/bench_train.py --task cartpole --num-envs 256 --ks 4 --steps 2   # CPU smoke
+    torchrun --nproc-per-node 4 experiments/bench_train.py --task ant   # one run over 4 GPUs (--num-envs each)
+
+Under torchrun each rank simulates --num-envs worlds; the table gives env-steps/s of all ranks together
+(every rank's env steps over the slowest rank's time) and of each rank.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
 
 import torch
 
+from orso_warp import distributed
 from orso_warp.arms import PPOConfig
 from orso_warp.generate import generate_candidates
 from orso_warp.orso import Orso, OrsoConfig
@@ -33,21 +39,24 @@ def sync(run: Orso) -> None:
         torch.cuda.synchronize(run.device)
 
 
-def time_case(cfg: OrsoConfig, steps: int, warmup: int) -> float:
-    """Env-steps/s over ``steps`` timed selection steps (TensorBoard logging off: host-side I/O only)."""
+def time_case(cfg: OrsoConfig, steps: int, warmup: int) -> tuple[float, list[float]]:
+    """Env-steps/s over ``steps`` timed selection steps (TensorBoard logging off: host-side I/O only): of
+    every rank together, and of each rank (one entry without torchrun)."""
     run = Orso(cfg)
     run.log.iteration = lambda *args, **kwargs: None
     for _ in range(warmup):
         run.selection_step()
     sync(run)
+    distributed.barrier()
     t0 = time.perf_counter()
     env_steps0 = run.total_env_steps
     for _ in range(steps):
         run.selection_step()
     sync(run)
-    rate = (run.total_env_steps - env_steps0) / (time.perf_counter() - t0)
+    seconds = distributed.all_gather_object(time.perf_counter() - t0)
+    own_steps = (run.total_env_steps - env_steps0) / run.world_size  # total_env_steps counts every rank's worlds
     run.close()
-    return rate
+    return own_steps * run.world_size / max(seconds), [own_steps / s for s in seconds]
 
 
 def main() -> None:
@@ -84,24 +93,28 @@ def main() -> None:
 
     dev = "cuda" if torch.cuda.is_available() and args.device in (None, "cuda") else (args.device or "cpu")
     card = torch.cuda.get_device_name() if dev.startswith("cuda") else "CPU"
-    print(f"device: {card}  date: {time.strftime('%Y-%m-%d')}  task: {args.task}  envs: {args.num_envs}  "
-          f"PPO: 24 steps x 5 epochs x 4 minibatches, MLP 256-128-128")
-    print("| case | K | env-steps/s | cost vs one stock learner |")
-    print("|---|---|---|---|")
+    world = distributed.env_world_size()
+    say = print if os.environ.get("RANK", "0") == "0" else (lambda *a, **k: None)  # rank 0 prints the table
+    procs = f"  processes: {world} ({args.num_envs} worlds each)" if world > 1 else ""
+    say(f"device: {card}  date: {time.strftime('%Y-%m-%d')}  task: {args.task}  envs: {args.num_envs}{procs}  "
+        f"PPO: 24 steps x 5 epochs x 4 minibatches, MLP 256-128-128")
+    say("| case | K | env-steps/s | per rank | cost vs one stock learner |")
+    say("|---|---|---|---|---|")
     base = None
 
     def case(name: str, k: int, c: OrsoConfig) -> None:
         """Time one case and print its row at once (a failure is printed, the other cases still run)."""
         nonlocal base
         try:
-            rate = time_case(c, args.steps, args.warmup)
+            rate, per_rank = time_case(c, args.steps, args.warmup)
         except Exception as e:  # noqa: BLE001 - a benchmark reports what broke and goes on
-            print(f"| {name} | {k} | failed: {type(e).__name__}: {e} | - |", flush=True)
+            say(f"| {name} | {k} | failed: {type(e).__name__}: {e} | - | - |", flush=True)
             return
         if base is None and name == "one stock learner":
             base = rate
         ratio = f"{base / rate:.2f}x" if base else "-"
-        print(f"| {name} | {k} | {rate / 1e3:.1f} k | {ratio} |", flush=True)
+        ranks = ", ".join(f"{r / 1e3:.1f} k" for r in per_rank)
+        say(f"| {name} | {k} | {rate / 1e3:.1f} k | {ranks} | {ratio} |", flush=True)
 
     if "one" in args.cases:
         case("one stock learner", 1, cfg(baseline="human"))

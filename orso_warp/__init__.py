@@ -15,6 +15,7 @@ Where things are:
   selectors/        D3RB, ED2RB, EXP3, UCB, ETC, epsilon-greedy, round-robin, naive
   orso.py           the ORSO loop; its parts: config, arm_set, slots, collector, utility, rounds, run_logger
   run_dir.py        the run folder: paths, atomic writes, history
+  distributed.py    one run over several processes (torchrun): process group, rank-0 files, reductions
   mcap_log.py       episodes and the selection timeline as MCAP for Foxglove (mcap_read.py reads them)
   record.py         roll out an arm's policy and write MCAP episodes
   export.py         an arm's actor as ONNX / TorchScript, and play

@@ -219,8 +219,15 @@ class TrainingFailed(Exception):
     def __init__(self, run_dir: Path, step: int, error: Exception):
         super().__init__(f"training failed in selection step {step}: {type(error).__name__}: {error}\n"
                          f"  traceback: {run_dir / 'run.log'} (or run again with --debug)\n"
-                         f"  the checkpoint after step {step - 1} is kept; resume with: "
-                         f"orso-warp train --resume {run_dir}")
+                         f"  the checkpoint after step {step - 1} is kept; resume with: {resume_command(run_dir)}")
+
+
+def resume_command(run_dir: Path) -> str:
+    """How to continue a run: with torchrun and as many processes when it had several."""
+    if not distributed.is_distributed():
+        return f"orso-warp train --resume {run_dir}"
+    return (f"torchrun --nproc-per-node {distributed.world_size()} [--nnodes ...] -m orso_warp.cli train "
+            f"--resume {run_dir}")
 
 
 INPUT_ERRORS = (FileNotFoundError, FileExistsError, ValueError, KeyError)

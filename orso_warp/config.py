@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Literal
 
 from orso_warp.arms import PPOConfig
+from orso_warp.distributed import env_world_size
 from orso_warp.generate.llm import LLMConfig
 
 
@@ -114,6 +115,8 @@ class OrsoConfig:
             bad(f"rounds must be >= 1, got {self.rounds}")
         if self.rounds > 1 and self.generator == "none":
             bad("rounds > 1 needs --generator parametric or llm (new candidate sets must come from somewhere)")
+        if self.generator != "none" and env_world_size() > 1:
+            bad(f"--generator {self.generator} (new candidate sets within a run) is not supported under torchrun yet")
         if self.generator != "none" and self.baseline != "none":
             bad(f"--generator {self.generator} makes new candidate sets; it cannot run with --baseline {self.baseline}")
 

@@ -142,6 +142,14 @@ def rsl_rl_multi_gpu_cfg() -> dict | None:
     return {"global_rank": rank(), "local_rank": local_rank(), "world_size": world_size()}
 
 
+def require_world_size(saved: int | None, run_dir: object) -> None:
+    """A checkpoint holds each rank's own worlds and random streams: it goes on with as many processes
+    only (None: no checkpoint yet, any world size)."""
+    if saved is not None and saved != world_size():
+        raise ValueError(f"{run_dir} was checkpointed by {saved} process(es): resume it with as many (torchrun "
+                         f"--nproc-per-node, --nnodes), not {world_size()}")
+
+
 # -- objects --------------------------------------------------------------------------------------------
 def broadcast_object(obj: T, src: int = 0) -> T:
     """``obj`` of rank ``src`` on every rank (pickled, through the CPU backend)."""
@@ -197,6 +205,11 @@ def same_on_every_rank(obj: T, what: str) -> T:
     return ref
 
 
+def barrier() -> None:
+    if is_distributed():
+        dist.barrier()
+
+
 def any_rank(flag: bool) -> bool:
     """True on every rank when it is True on some rank (a stop or a failure every rank must act on)."""
     if not is_distributed():
@@ -244,8 +257,8 @@ def merge_moments(count: torch.Tensor, mean: torch.Tensor, var: torch.Tensor) ->
 
 
 __all__ = [
-    "SAME_WORLDS_ENV", "all_gather_object", "all_reduce_sum_", "any_rank", "average_", "broadcast_object",
+    "SAME_WORLDS_ENV", "all_gather_object", "barrier", "all_reduce_sum_", "any_rank", "average_", "broadcast_object",
     "broadcast_tensors_", "env_world_size", "from_rank0", "gather_to_rank0", "init_from_env", "is_distributed",
-    "is_rank0", "local_device", "local_rank", "merge_moments", "rank", "rank_seed", "rsl_rl_multi_gpu_cfg",
+    "is_rank0", "local_device", "local_rank", "merge_moments", "rank", "rank_seed", "require_world_size", "rsl_rl_multi_gpu_cfg",
     "same_on_every_rank", "seed_rank_streams", "shutdown", "world_size",
 ]

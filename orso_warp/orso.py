@@ -56,8 +56,7 @@ class Orso:
 
     def __init__(self, cfg: OrsoConfig, run_dir: RunDir | None = None, resuming: bool = False, start_round: int = 0):
         cfg.validate()
-        if distributed.init_from_env() and cfg.generator != "none":
-            raise ValueError("--generator (new candidate sets within a run) is not supported under torchrun yet")
+        distributed.init_from_env()  # under torchrun: join the other processes (a no-op otherwise)
         self.world_size = distributed.world_size()
         self.task = get_task(cfg.task)
         self.cfg = cfg = cfg.for_task(self.task)
@@ -358,17 +357,8 @@ class Orso:
         """Continue a run from its last completed selection step (a kill mid-step loses only that step)."""
         rd = RunDir(run_dir)
         distributed.init_from_env()
-
-        def read() -> tuple[dict, dict | None]:  # rank 0 reads; under torchrun every rank gets it
-            if not rd.exists():
-                raise FileNotFoundError(f"no run to resume in {run_dir} (config.json missing)")
-            return json.loads(rd.config.read_text()), torch.load(rd.state, weights_only=False) if rd.state.is_file() else None
-
-        config, state = distributed.from_rank0(read)
-        saved = state.get("world_size", 1) if state else distributed.world_size()
-        if saved != distributed.world_size():  # each rank's worlds are in the checkpoint
-            raise ValueError(f"{run_dir} was checkpointed by {saved} processes: resume it with as many (torchrun "
-                             f"--nproc-per-node, --nnodes), not {distributed.world_size()}")
+        config, state = distributed.from_rank0(lambda: _read_checkpoint(rd))  # rank 0 reads, every rank gets it
+        distributed.require_world_size(state.get("world_size", 1) if state else None, run_dir)
         cfg = OrsoConfig.from_dict(config | overrides)
         # The current candidate set is re-read from its round's folder (round 0: candidates/).
         run = cls(cfg, rd, resuming=True, start_round=state["rounds"]["round"] if state else 0)
@@ -416,10 +406,11 @@ class Orso:
         }
         if best["name"] is None:
             summary["no_best"] = "every arm was quarantined"
-        if distributed.is_rank0():  # the baselines' folders are read where the run folder is
-            summary.update(human_normalised(summary["task_score"], self.cfg.human_run, self.cfg.sparse_run))
+        if not distributed.is_rank0():  # what follows reads or writes files: rank 0's job
+            return summary
+        summary.update(human_normalised(summary["task_score"], self.cfg.human_run, self.cfg.sparse_run))
         self.log.finish(summary, self.arms.stats)
-        if self.cfg.record_episodes > 0 and best["name"] is not None and distributed.is_rank0():
+        if self.cfg.record_episodes > 0 and best["name"] is not None:
             from orso_warp.record import record_arm, record_checkpoint
 
             if best["round"] == self.round:
@@ -435,6 +426,13 @@ class Orso:
             logging.getLogger("orso_warp").removeHandler(self._log_handler)
             self._log_handler.close()
             shutil.rmtree(self.rd.path / "validation" / "tmp", ignore_errors=True)
+
+
+def _read_checkpoint(rd: RunDir) -> tuple[dict, dict | None]:
+    """A run folder's config and its last checkpoint (None before the first step ended)."""
+    if not rd.exists():
+        raise FileNotFoundError(f"no run to resume in {rd.path} (config.json missing)")
+    return json.loads(rd.config.read_text()), torch.load(rd.state, weights_only=False) if rd.state.is_file() else None
 
 
 __all__ = ["Orso", "OrsoConfig", "human_normalised"]

@@ -43,7 +43,7 @@ N = 16
 
 def small_cfg(run_dir: Path, candidates: Path, **kw) -> OrsoConfig:
     base = dict(task="cartpole", candidates=str(candidates), num_envs=N, n_iters=6, budget=1.0, iters_per_step=1,
-                device="cpu", run_dir=str(run_dir), progress=False, record_episodes=0, eval_episodes=2,
+                device="cpu", run_dir=str(run_dir), progress=False, record_episodes=0, eval_episodes=0,
                 validation_envs=8, validation_steps=10,
                 ppo=PPOConfig(num_steps_per_env=8, hidden_dims=(32, 32), num_learning_epochs=2, num_mini_batches=2))
     return OrsoConfig(**(base | kw))
@@ -80,7 +80,7 @@ def cases(tmp_path_factory, candidates) -> dict[str, tuple[OrsoConfig, Path]]:
     """The runs of the one torchrun launch below: {name: (config, records folder)}."""
     tmp = tmp_path_factory.mktemp("dist")
     return {
-        "same_stock_single": (small_cfg(tmp / "r_same_stock", candidates), tmp / "o_same_stock"),
+        "same_stock_single": (small_cfg(tmp / "r_same_stock", candidates, eval_episodes=2), tmp / "o_same_stock"),
         "same_batched_split": (small_cfg(tmp / "r_same_batched", candidates, bank="batched", mode="split",
                                          num_blocks=4), tmp / "o_same_batched"),
         "distinct": (small_cfg(tmp / "r_distinct", candidates), tmp / "o_distinct"),
