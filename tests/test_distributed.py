@@ -174,7 +174,7 @@ def test_killed_rank_ends_the_job_and_resume_reproduces_the_rest(two_ranks, case
     state = torch.load(killed / "state.pt", weights_only=False)  # whole: written atomically
     assert len(before) - 1 <= state["step_index"] <= len(before)  # a row is written just before its checkpoint
 
-    with pytest.raises(ValueError, match="checkpointed by 2 processes"):
+    with pytest.raises(ValueError, match=r"checkpointed by 2 process\(es\): resume it with as many"):
         Orso.resume(killed)
     resumed = subprocess.run([*TORCHRUN, "-m", "orso_warp.cli", "train", "--resume", str(killed)], env=env(),
                              capture_output=True, text=True, timeout=900)
