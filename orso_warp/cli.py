@@ -217,9 +217,13 @@ class TrainingFailed(Exception):
     """An error inside the training loop (not bad input): where its traceback is and how to go on."""
 
     def __init__(self, run_dir: Path, step: int, error: Exception):
+        where = run_dir / "run.log" if distributed.is_rank0() else "above, on this rank's stderr"
+        peers = ("\n  under torchrun the first failing rank is the one torchrun's report names (the others then "
+                 "fail in their next collective)") if distributed.is_distributed() else ""
         super().__init__(f"training failed in selection step {step}: {type(error).__name__}: {error}\n"
-                         f"  traceback: {run_dir / 'run.log'} (or run again with --debug)\n"
-                         f"  the checkpoint after step {step - 1} is kept; resume with: {resume_command(run_dir)}")
+                         f"  traceback: {where} (or run again with --debug)\n"
+                         f"  the checkpoint after step {step - 1} is kept; resume with: {resume_command(run_dir)}"
+                         f"{peers}")
 
 
 def resume_command(run_dir: Path) -> str:

@@ -33,8 +33,15 @@ every helper here is a no-op and a run is exactly the one-process run. What is s
   collective fails or the agent terminates it) and reports the first failing rank. Files are written
   atomically (``run_dir.atomic_write``), so the last checkpoint stays whole.
 
-Seeds: model initialisation uses ``cfg.seed`` on every rank (and is broadcast anyway); each rank's worlds
-and its random streams (action noise, minibatches) use ``rank_seed(seed)``, ``seed + 1000 * rank``.
+- **The final evaluation** plays ``eval_episodes`` episodes per arm on every rank (its own seed) and
+  reduces the sums: world_size x eval_episodes episodes in all. Losses and reward components in
+  history and TensorBoard are rank 0's own (they steer nothing).
+- **Not yet**: ``--generator`` (new candidate sets within a run); the batched bank's update is not
+  CUDA-graphed under torchrun (it holds collectives); act/step/returns still are.
+
+Seeds: rank 0 keeps a one-process run's (``cfg.seed``); rank r seeds its worlds and, once the learners
+are built from rank 0's weights, its random streams (action noise, minibatches) with ``rank_seed``,
+``seed + 1000 * r``.
 """
 
 from __future__ import annotations

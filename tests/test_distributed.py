@@ -11,11 +11,12 @@ and metric sums are those of the N worlds, and the 2-process run must reproduce 
 N-world run: the same allocations, the same utilities to 1e-6 relative (float rounding of the
 merges; they come out equal), twice the env steps. The distinct-world run is checked for what it
 must share: one decision per step on both ranks, identical parameters after every update, one
-history, the env-step accounting of a 1-process 2N-world run, and a resume after a kill.
+history, the env-step accounting of a 1-process 2N-world run, and resumes after kills.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -83,7 +84,7 @@ def cases(tmp_path_factory, candidates) -> dict[str, tuple[OrsoConfig, Path]]:
         "same_stock_single": (small_cfg(tmp / "r_same_stock", candidates, eval_episodes=2), tmp / "o_same_stock"),
         "same_batched_split": (small_cfg(tmp / "r_same_batched", candidates, bank="batched", mode="split",
                                          num_blocks=4), tmp / "o_same_batched"),
-        "distinct": (small_cfg(tmp / "r_distinct", candidates), tmp / "o_distinct"),
+        "distinct": (small_cfg(tmp / "r_distinct", candidates, n_iters=10), tmp / "o_distinct"),
     }
 
 
@@ -150,36 +151,62 @@ def _worker_pids(launcher: int) -> dict[int, int]:
     return out
 
 
-def test_killed_rank_ends_the_job_and_resume_reproduces_the_rest(two_ranks, cases, tmp_path):
-    """SIGKILL of rank 1 mid-run ends the whole job (torchrun stops rank 0 and fails); the last checkpoint
-    loads, a 1-process resume is refused, and a 2-process resume reproduces the uninterrupted run."""
+def _launch(args: list[str]) -> subprocess.Popen:
+    return subprocess.Popen([*TORCHRUN, *args], env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+
+
+def _kill_after(proc: subprocess.Popen, rd: Path, rows: int, whole_job: bool) -> tuple[int, str]:
+    """Once ``rd``'s history has ``rows`` rows: SIGKILL the whole job (the launcher and every worker:
+    torchrun starts each worker in its own session) or rank 1 alone; the launcher's exit status and
+    stderr once every process of the job has ended."""
+    deadline = time.time() + 600
+    while time.time() < deadline and not ((rd / "history.jsonl").is_file() and len(history(rd)) >= rows):
+        time.sleep(0.05)
+    workers = _worker_pids(proc.pid)
+    for pid in [proc.pid, *workers.values()] if whole_job else [workers[1]]:
+        os.kill(pid, signal.SIGKILL)
+    try:
+        err = proc.communicate(timeout=120)[1]  # stderr closes once the workers are gone too
+    except subprocess.TimeoutExpired:  # the job did not end: end what is left of it, then fail
+        for pid in [proc.pid, *workers.values()]:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        raise
+    return proc.returncode, err
+
+
+def test_resume_after_kills_reproduces_the_run(two_ranks, cases, tmp_path):
+    """The whole job SIGKILLed mid-run, resumed, then rank 1 alone SIGKILLed (which ends the whole job:
+    torchrun stops rank 0 and fails, naming rank 1), resumed again: the same history as the uninterrupted
+    run, the rows written before each kill unchanged. The checkpoints load (written atomically), and a
+    1-process resume of the 2-process run is refused."""
     cfg, _ = cases["distinct"]
     killed = tmp_path / "killed"
     runs = tmp_path / "runs.json"
     runs.write_text(json.dumps([{"config": replace(cfg, run_dir=str(killed)).to_dict(), "out": str(tmp_path / "o")}]))
-    proc = subprocess.Popen([*TORCHRUN, str(WORKER), "--runs", str(runs)], env=env(), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        deadline = time.time() + 600
-        while time.time() < deadline and not ((killed / "history.jsonl").is_file() and len(history(killed)) >= 2):
-            time.sleep(0.05)
-        os.kill(_worker_pids(proc.pid)[1], signal.SIGKILL)
-        _, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode != 0 and "rank      : 1" in err and "SIGKILL" in err, err[-3000:]
-    before = history(killed)
-    assert 2 <= len(before) < cfg.n_iters, "the kill must land mid-run"
-    state = torch.load(killed / "state.pt", weights_only=False)  # whole: written atomically
-    assert len(before) - 1 <= state["step_index"] <= len(before)  # a row is written just before its checkpoint
-
+    _kill_after(_launch([str(WORKER), "--runs", str(runs)]), killed, 2, whole_job=True)
+    first = history(killed)
+    assert 2 <= len(first) <= cfg.n_iters - 4, f"the kill must land early enough: {len(first)} rows"
+    state = torch.load(killed / "state.pt", weights_only=False)
+    assert len(first) - 1 <= state["step_index"] <= len(first)  # a row is written just before its checkpoint
     with pytest.raises(ValueError, match=r"checkpointed by 2 process\(es\): resume it with as many"):
         Orso.resume(killed)
-    resumed = subprocess.run([*TORCHRUN, "-m", "orso_warp.cli", "train", "--resume", str(killed)], env=env(),
-                             capture_output=True, text=True, timeout=900)
-    assert resumed.returncode == 0, resumed.stderr[-4000:]
+
+    resume = ["-m", "orso_warp.cli", "train", "--resume", str(killed)]
+    rc, err = _kill_after(_launch(resume), killed, len(first) + 2, whole_job=False)
+    assert rc != 0 and "rank      : 1" in err and "SIGKILL" in err, err[-3000:]  # torchrun's report of rank 1
+    second = history(killed)
+    assert len(first) + 2 <= len(second) < cfg.n_iters, f"the kill must land mid-run: {len(first)}, {len(second)} rows"
+    torch.load(killed / "state.pt", weights_only=False)
+
+    # The last resume through the checking worker: the arms stay identical on both ranks after a resume too.
+    done = subprocess.run([*TORCHRUN, str(WORKER), "--resume", str(killed), "--out", str(tmp_path / "o3")], env=env(),
+                          capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-4000:]
+    assert all(r["max_param_diff"] == 0.0 and r["param_checks"] > 0 for r in records(tmp_path / "o3"))
     full, after = two_ranks["distinct"][0], history(killed)
     assert [r["allocation"] for r in after] == full["allocations"]
     np.testing.assert_allclose(utilities([r["utility"] for r in after]), utilities(full["utilities"]), rtol=1e-6)
-    assert [r["allocation"] for r in before] == [r["allocation"] for r in after[: len(before)]]
+    for rows in (first, second):
+        assert [r["allocation"] for r in rows] == [r["allocation"] for r in after[: len(rows)]]
