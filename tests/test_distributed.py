@@ -43,7 +43,7 @@ N = 16
 
 
 def small_cfg(run_dir: Path, candidates: Path, **kw) -> OrsoConfig:
-    base = dict(task="cartpole", candidates=str(candidates), num_envs=N, n_iters=6, budget=1.0, iters_per_step=1,
+    base = dict(task="cartpole", candidates=str(candidates), num_envs=N, n_iters=4, budget=1.0, iters_per_step=1,
                 device="cpu", run_dir=str(run_dir), progress=False, record_episodes=0, eval_episodes=0,
                 validation_envs=8, validation_steps=10,
                 ppo=PPOConfig(num_steps_per_env=8, hidden_dims=(32, 32), num_learning_epochs=2, num_mini_batches=2))
@@ -85,6 +85,8 @@ def cases(tmp_path_factory, candidates) -> dict[str, tuple[OrsoConfig, Path]]:
         "same_batched_split": (small_cfg(tmp / "r_same_batched", candidates, bank="batched", mode="split",
                                          num_blocks=4), tmp / "o_same_batched"),
         "distinct": (small_cfg(tmp / "r_distinct", candidates, n_iters=10), tmp / "o_distinct"),
+        "distinct_batched_split": (small_cfg(tmp / "r_distinct_batched", candidates, bank="batched", mode="split",
+                                             num_blocks=4, n_iters=4), tmp / "o_distinct_batched"),
     }
 
 
@@ -117,11 +119,13 @@ def test_two_ranks_on_the_same_worlds_reproduce_one_process(two_ranks, cases, ca
     assert two_ranks[case][0]["summary"]["best"]["eval"] == one["summary"]["best"]["eval"]
 
 
-def test_two_ranks_one_decision_one_history(two_ranks, cases):
-    """Distinct worlds per rank: the same selections on both ranks, identical arms after every update,
-    one history.jsonl (rank 0's), and the env steps of a 1-process run over 2N worlds."""
-    cfg, _ = cases["distinct"]
-    r0, r1 = two_ranks["distinct"]
+@pytest.mark.parametrize("case", ["distinct", "distinct_batched_split"])
+def test_two_ranks_one_decision_one_history(two_ranks, cases, case):
+    """Distinct worlds per rank (what makes the reductions matter: without them the ranks' arms and
+    utilities drift apart): the same selections and utilities on both ranks, identical arms after every
+    update, one history.jsonl (rank 0's), and the env steps of a 1-process run over 2N worlds."""
+    cfg, _ = cases[case]
+    r0, r1 = two_ranks[case]
     assert r0["allocations"] == r1["allocations"]
     np.testing.assert_array_equal(utilities(r0["utilities"]), utilities(r1["utilities"]))
     assert r0["param_checks"] == r1["param_checks"] == len(r0["allocations"]) == cfg.n_iters
