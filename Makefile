@@ -47,7 +47,7 @@ test:
 	$(BIN)/python -m pytest -q -ra
 
 lint:
-	$(BIN)/ruff check orso_warp envs rewards experiments tests
+	$(BIN)/ruff check orso_warp envs rewards experiments tests docs/reacher2d
 
 train:
 	$(BIN)/orso-warp train --task $(TASK) $(ARGS)

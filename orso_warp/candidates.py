@@ -80,6 +80,34 @@ def metric_candidate_code(task: Task) -> str:
     )
 
 
+def reward_slots(reward, task: Task, num_envs: int, device: torch.device) -> list:
+    """``make_env(reward=...)``'s rewards as env ``RewardSlot``s. A candidate file, ``"human"`` (the task's
+    human reward) or a ``RewardCandidate`` is compiled through the sandbox and called through a
+    ``GuardedReward``, as in training; a function is the caller's own code and is called as it is. A
+    candidate set (a folder, or a list of any of these) gives each candidate one contiguous block of the
+    worlds, in order (block sizes differ by at most one)."""
+    from orso_warp.env import RewardSlot
+
+    fns = _reward_fns(reward, task, torch.device(device))
+    if len(fns) > num_envs:
+        raise ValueError(f"{len(fns)} rewards for {num_envs} worlds: each reward needs a world at least")
+    bounds = [i * num_envs // len(fns) for i in range(len(fns) + 1)]
+    return [RewardSlot(slice(lo, hi), fn, name) for (name, fn), lo, hi in zip(fns, bounds, bounds[1:])]
+
+
+def _reward_fns(reward, task: Task, device: torch.device) -> list[tuple[str, RewardFn]]:
+    """(name, function) of each reward ``reward`` names (see ``reward_slots``)."""
+    if isinstance(reward, (list, tuple)):
+        return [fn for r in reward for fn in _reward_fns(r, task, device)]
+    if isinstance(reward, RewardCandidate):
+        return [(reward.name, GuardedReward(reward, device))]
+    if callable(reward):
+        return [(getattr(reward, "__name__", "reward"), reward)]
+    path = task.human_reward if reward == "human" else Path(reward)
+    files = candidate_files(path) if path.is_dir() else [path]
+    return [fn for f in files for fn in _reward_fns(load_candidate_file(f), task, device)]
+
+
 # -- validation by rejection sampling ---------------------------------------------------------------
 def validation_batch_sizes(num_envs: int, mode: str = "single", num_blocks: int = 1) -> list[int]:
     """The batch sizes a run calls its rewards with: every slot in ``single`` mode; in ``split`` mode any
@@ -105,7 +133,8 @@ def record_reward_states(
 
     sizes = batch_sizes or [num_envs]
     # Eager: a short rollout, which capturing its step would slow down rather than speed up.
-    env = OrsoEnv(task, EnvConfig(num_envs=max(sizes), device=device, seed=seed, capture_env_step=False))
+    env = OrsoEnv(task, EnvConfig(num_envs=max(sizes), device=device, seed=seed, capture_env_step=False,
+                                  warn_without_reward=False))  # states only
     gen = torch.Generator(device=env.device).manual_seed(seed)
     constants = task.constant_state_names
     states = []

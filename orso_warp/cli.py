@@ -19,8 +19,16 @@ from orso_warp.run_dir import json_safe
 
 log = logging.getLogger("orso_warp")
 
-# The reduced preset for machines without CUDA: a few minutes on two cores instead of hours on a GPU.
-CPU_PRESET = {"num_envs": 64, "n_iters": 20, "budget": 1.0, "validation_envs": 8, "validation_steps": 20}
+CPU_PRESETS: dict[str, dict[str, float | int]] = {
+    # A smoke test: every part of a run (validation, selection, evaluation, recording) in a few minutes on
+    # two cores. Each candidate gets a few PPO iterations: nothing learns and the pick is noise.
+    "cpu-smoke": {"num_envs": 64, "n_iters": 20, "budget": 1.0, "validation_envs": 8, "validation_steps": 20},
+    # Enough training to tell good candidates from bad ones on two cores: cartpole's shipped set in about
+    # 10 minutes, most pulls to its good candidates and one of them picked (docs/benchmarks.md).
+    "cpu-learn": {"num_envs": 64, "n_iters": 100, "budget": 2.0, "iters_per_step": 4, "validation_envs": 8,
+                  "validation_steps": 20},
+}
+"""Presets for machines without CUDA; each replaces only the values still at their defaults."""
 
 
 @dataclass
@@ -29,8 +37,10 @@ class Train(OrsoConfig):
 
     resume: str | None = None
     """Continue the run in this folder from its last completed selection step (other flags ignored)."""
-    preset: Literal["auto", "gpu", "cpu"] = "auto"
-    """auto: the CPU preset when no CUDA device is found (flags you pass still win)."""
+    preset: Literal["auto", "gpu", "cpu-smoke", "cpu-learn"] = "auto"
+    """auto: cpu-smoke when no CUDA device is found. cpu-smoke: a smoke test of the whole run in minutes (too
+    short for anything to learn); cpu-learn: enough to separate good from bad candidates on two cores (cartpole:
+    about 10 min). Flags you pass still win."""
 
 
 @dataclass
@@ -44,6 +54,8 @@ class Record:
     device: str | None = None
     round: int | None = None
     """With --arm ID: the candidate set the arm belongs to (--generator runs; default: the last one)."""
+    overwrite: bool = False
+    """Replace episode files that exist already (the end of train records the best arm's first episode)."""
 
 
 @dataclass
@@ -109,18 +121,23 @@ def _has_cuda() -> bool:
 
 
 def apply_preset(cfg: Train) -> Train:
-    """The CPU preset replaces only values still at their defaults, and says so."""
-    if cfg.preset == "gpu" or (cfg.preset == "auto" and _has_cuda()):
+    """A CPU preset replaces only values still at their defaults, and says which and what it is for."""
+    name = cfg.preset
+    if name == "gpu" or (name == "auto" and _has_cuda()):
         return cfg
+    name = "cpu-smoke" if name == "auto" else name
     defaults = OrsoConfig()
     changed = {}
-    for key, value in CPU_PRESET.items():
+    for key, value in CPU_PRESETS[name].items():
         if getattr(cfg, key) == getattr(defaults, key):
             setattr(cfg, key, value)
             changed[key] = value
     if cfg.device is None:
         cfg.device = "cpu"
-    print(f"[orso] no CUDA device: running the reduced CPU preset {changed} on the CPU. "
+    why = ("a SMOKE TEST: too little training for any candidate to learn, so the pick is noise; "
+           "--preset cpu-learn separates candidates (about 10 min on 2 cores)") if name == "cpu-smoke" else \
+        "enough training to separate good from bad candidates (cartpole: about 10 min on 2 cores)"
+    print(f"[orso] {'no CUDA device: ' if cfg.preset == 'auto' else ''}preset {name} on the CPU {changed}: {why}. "
           "Pass --preset gpu (or explicit flags) to override.", file=sys.stderr)
     return cfg
 
@@ -146,7 +163,7 @@ def run_train(cmd: Train) -> dict:
 def run_record(cmd: Record) -> list[Path]:
     from orso_warp.record import record_run_dir
 
-    paths = record_run_dir(cmd.run_dir, cmd.arm, cmd.episodes, cmd.device, cmd.round)
+    paths = record_run_dir(cmd.run_dir, cmd.arm, cmd.episodes, cmd.device, cmd.round, cmd.overwrite)
     for p in paths:
         print(p)
     return paths

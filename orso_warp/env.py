@@ -14,8 +14,10 @@ launches from Python.
 
 from __future__ import annotations
 
+import warnings
 from collections import OrderedDict
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 import warp as wp
@@ -132,6 +134,9 @@ class EnvConfig:
     """Raise on non-finite actions (one host sync per step). Off in training: NaNs are zeroed and counted."""
     return_final_obs: bool = False
     """Put the last observation of finished episodes (before auto-reset) in ``extras["final_obs"]``."""
+    warn_without_reward: bool = True
+    """Warn (once) when the env is stepped with no reward bound: every reward is 0 and nothing would learn.
+    Off for the package's own reward-free rollouts (validation, evaluation, play)."""
 
 
 class RewardSlot:
@@ -245,6 +250,10 @@ class OrsoEnv(VecEnv):
             if not bool(finite_rows.all()):
                 rows = (~finite_rows).nonzero().flatten().tolist()[:8]
                 raise ValueError(f"{self.task.name}: non-finite actions in env slots {rows}")
+        if not self.reward_slots and self.cfg.warn_without_reward:
+            self.cfg.warn_without_reward = False  # once per env
+            warnings.warn(f"{self.task.name} env stepped without a reward (every reward is 0): pass make_env(..., "
+                          "reward=...) or call env.set_reward_slots(...)", stacklevel=2)
         self._actions_in.copy_(actions)
         self._apply_actions_graphed()
         self.sim.step()
@@ -391,6 +400,17 @@ class OrsoEnv(VecEnv):
         pass
 
 
-def make_env(task: str | Task, num_envs: int = 64, device: str | None = None, seed: int = 0, **kwargs) -> OrsoEnv:
-    """Shortcut: ``make_env("cartpole", num_envs=64, device="cpu")``."""
-    return OrsoEnv(task, EnvConfig(num_envs=num_envs, device=device, seed=seed, **kwargs))
+def make_env(task: str | Task, num_envs: int = 64, device: str | None = None, seed: int = 0,
+             reward: str | Path | RewardFn | list | None = None, **kwargs) -> OrsoEnv:
+    """``make_env("cartpole", num_envs=64, device="cpu", reward="rewards/cartpole/human.py")``.
+
+    ``reward`` (``candidates.reward_slots``): a candidate file, a function ``state -> (reward, components)``,
+    ``"human"`` (the task's human reward), or a candidate set (a folder or a list of those), which splits
+    the worlds into one contiguous block per candidate. None: no reward until ``set_reward_slots``.
+    """
+    env = OrsoEnv(task, EnvConfig(num_envs=num_envs, device=device, seed=seed, **kwargs))
+    if reward is not None:
+        from orso_warp.candidates import reward_slots
+
+        env.set_reward_slots(reward_slots(reward, env.task, num_envs, env.device))
+    return env

@@ -26,7 +26,8 @@ def evaluate_arms(task: Task, bank: ArmBank, arms: list[int], episodes: int, dev
     if not arms or episodes < 1:
         return {}
     n = len(arms) * episodes
-    env = OrsoEnv(task, EnvConfig(num_envs=n, device=str(device), seed=seed, capture_env_step=False))
+    env = OrsoEnv(task, EnvConfig(num_envs=n, device=str(device), seed=seed, capture_env_step=False,
+                                  warn_without_reward=False))  # the task metric only
     dev = env.device
     slot_block = torch.arange(n, device=dev) // episodes  # block j: arm arms[j]
     per_step = task.metric_reduction == "mean"

@@ -37,6 +37,7 @@ from orso_warp.record import ArmChoice, resolve_arm
 from orso_warp.run_dir import RunDir, atomic_write_json
 from orso_warp.sim import load_mjcf, warp_device
 from orso_warp.task import Task, get_task
+from orso_warp.task_copy import run_config
 
 FORMAT_VERSION = 1
 ONNX_OPSET = 18  # what rsl-rl's OnPolicyRunner.export_policy_to_onnx uses
@@ -130,7 +131,7 @@ def export_run(run_dir: str | Path, arm: str | int = "best", fmt: Literal["onnx"
         raise ValueError(f"format must be onnx, torchscript or both, got {fmt!r}")
     rd = RunDir(run_dir)
     choice = resolve_arm(rd, arm, round_index)
-    cfg = json.loads(rd.config.read_text())
+    cfg = run_config(rd.path, json.loads(rd.config.read_text()))  # "task": the run's copy of a task file
     task = get_task(cfg["task"])
     ppo_dict = cfg.get("ppo", {})
     ppo = PPOConfig(**{**ppo_dict, "hidden_dims": tuple(ppo_dict.get("hidden_dims", PPOConfig().hidden_dims))})
@@ -212,7 +213,8 @@ def rollout_metrics(task: Task, policy: Policy, episodes: int, device: str | Non
                     seed: int = 0) -> tuple[list[float], list[int]]:
     """Task metric and length of one episode per world, deterministic actions. The env is built and reset
     as ``record.rollout_and_write`` builds and resets it, so the same seed gives the same episodes."""
-    env = OrsoEnv(task, EnvConfig(num_envs=episodes, device=device, seed=seed, use_cuda_graph=False))
+    env = OrsoEnv(task, EnvConfig(num_envs=episodes, device=device, seed=seed, use_cuda_graph=False,
+                                  warn_without_reward=False))  # the task metric only
     dev = env.device
     metric = torch.full((episodes,), float("nan"), device=dev)
     """(episodes,) task metric of each world's first episode (NaN: diverged, see OrsoEnv)."""

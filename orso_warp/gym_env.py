@@ -1,4 +1,5 @@
-"""Gymnasium entry points: ``gymnasium.make("orso_warp/Humanoid-v0", num_envs=4096)``.
+"""Gymnasium entry points: ``gymnasium.make("orso_warp/Humanoid-v0", num_envs=4096)``; a custom task gets
+``orso_warp/<CamelCase name>-v0`` when it is registered (``task.gym_id``).
 
 The env is already vectorised on the device, so, like Isaac Lab and mjlab, it is a ``gym.Env`` with
 ``is_vector_env = True`` whose spaces are batched. Autoreset mode is SAME_STEP (Isaac Lab / rsl-rl
@@ -21,9 +22,11 @@ import numpy as np
 import torch
 
 from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
-from orso_warp.task import get_task
+from orso_warp.task import SHIPPED_GYM_IDS, get_task, register_gym_id
 
-GYM_IDS = {"orso_warp/Cartpole-v0": "cartpole", "orso_warp/Ant-v0": "ant", "orso_warp/Humanoid-v0": "humanoid", "orso_warp/BallBalance-v0": "ballbalance", "orso_warp/AllegroHand-v0": "allegro_hand", "orso_warp/ShadowHand-v0": "shadow_hand", "orso_warp/FrankaCabinet-v0": "franka_cabinet"}
+GYM_IDS = {gid: name for name, gid in SHIPPED_GYM_IDS.items()}
+"""The shipped tasks' ids (registered when ``orso_warp`` is imported); a task registered with
+``register_task`` gets ``task.gym_id(name)`` too."""
 
 
 class OrsoGymEnv(gym.Env):
@@ -88,11 +91,5 @@ class OrsoGymEnv(gym.Env):
         self.env.close()
 
 
-for _gym_id, _task in GYM_IDS.items():
-    if _gym_id not in gym.registry:
-        gym.register(
-            id=_gym_id,
-            entry_point="orso_warp.gym_env:OrsoGymEnv",
-            kwargs={"task": _task},
-            disable_env_checker=True,  # the checker expects numpy and a single env
-        )
+for _task in SHIPPED_GYM_IDS:
+    register_gym_id(_task)

@@ -44,6 +44,7 @@ from orso_warp.run_logger import RunLogger, attach_run_log, human_normalised, lo
 from orso_warp.selectors import Selector, make_selector, weighted_step_utility
 from orso_warp.slots import SlotAllocator
 from orso_warp.task import get_task
+from orso_warp.task_copy import copy_task, run_config
 from orso_warp.utility import MetricWindow
 
 log = logging.getLogger(__name__)
@@ -65,7 +66,7 @@ class Orso:
         if not resuming:
             if self.rd.config.exists():
                 raise FileExistsError(f"{self.rd.path} already holds a run; use --resume or another --run-dir")
-            atomic_write_json(self.rd.config, cfg.to_dict())
+            atomic_write_json(self.rd.config, cfg.to_dict() | copy_task(self.rd.path, self.task, cfg.task))
         if cfg.generator == "llm" and cfg.rounds > 1 and not resuming:
             from orso_warp.generate.llm import ChatClient, LLMError
 
@@ -332,7 +333,7 @@ class Orso:
         rd = RunDir(run_dir)
         if not rd.exists():
             raise FileNotFoundError(f"no run to resume in {run_dir} (config.json missing)")
-        cfg = OrsoConfig.from_dict(json.loads(rd.config.read_text()) | overrides)
+        cfg = OrsoConfig.from_dict(run_config(rd.path, json.loads(rd.config.read_text())) | overrides)
         state = torch.load(rd.state, weights_only=False) if rd.state.is_file() else None
         # The current candidate set is re-read from its round's folder (round 0: candidates/).
         run = cls(cfg, rd, resuming=True, start_round=state["rounds"]["round"] if state else 0)

@@ -19,10 +19,12 @@ def plot_run(rd, arms, history: list[dict]) -> None:
     ax1.set_title("ORSO: task metric per arm")
     ax1.legend(fontsize=7, loc="best")
     if history:
-        x = np.array([r["env_steps"] for r in history])
+        # Step i spans the env steps from the previous row's count to its own (rows count at their end):
+        # edges 0, x_0, x_1, ... with step i's shares held over [edge i, edge i+1), so the first step shows too.
+        edges = np.array([0] + [r["env_steps"] for r in history])
         slots = np.array([r["slots"] for r in history], dtype=float)
         frac = slots / slots.sum(axis=1, keepdims=True).clip(min=1)
-        ax2.stackplot(x, frac.T, labels=[a.name for a in arms], step="pre")
+        ax2.stackplot(edges, np.vstack([frac, frac[-1:]]).T, labels=[a.name for a in arms], step="post")
     ax2.set_ylabel("share of env slots")
     ax2.set_xlabel("env steps (all arms)")
     ax2.set_ylim(0, 1)

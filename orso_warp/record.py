@@ -21,6 +21,7 @@ from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
 from orso_warp.mcap_log import write_episode, write_layout
 from orso_warp.run_dir import RunDir
 from orso_warp.task import Task, get_task
+from orso_warp.task_copy import run_config
 
 log = logging.getLogger(__name__)
 
@@ -35,11 +36,18 @@ def rollout_and_write(
     metadata: dict[str, str],
     device: str | None = None,
     seed: int = 0,
+    overwrite: bool = True,
 ) -> list[Path]:
     """``policy(obs TensorDict) -> actions``; one world per episode, each recorded until it first ends.
 
     The reward runs under its guard, as in training: a reward that fails here is zero from then on and
-    the failure is logged and written into the episodes' metadata; the recording goes on."""
+    the failure is logged and written into the episodes' metadata; the recording goes on. Without
+    ``overwrite``, episode files that exist already are an error (checked before anything runs)."""
+    paths = [out_dir / f"{prefix}_ep{i}.mcap" for i in range(episodes)]
+    existing = [p for p in paths if p.exists()]
+    if existing and not overwrite:
+        more = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
+        raise FileExistsError(f"{existing[0]}{more} exist already: pass --overwrite to replace them")
     env = OrsoEnv(task, EnvConfig(num_envs=episodes, device=device, seed=seed, use_cuda_graph=False))
     guard = GuardedReward(candidate, env.device)
     env.set_reward_slots([RewardSlot(slice(0, episodes), guard, candidate.name)])
@@ -87,7 +95,6 @@ def rollout_and_write(
     comps_host = {k: v.cpu().numpy() for k, v in comp_bufs.items()}
     lengths = length.cpu().tolist()
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = []
     for i in range(n):
         L = lengths[i]
         times = env.dt * torch.arange(L, dtype=torch.float64).numpy()
@@ -98,10 +105,8 @@ def rollout_and_write(
             "/events": {"terminated": host["terminated"][:L, i].astype(float),
                         "time_out": host["time_out"][:L, i].astype(float)},
         }
-        path = out_dir / f"{prefix}_ep{i}.mcap"
-        write_episode(path, env.mjm, times, host["xpos"][:L, i], host["xquat"][:L, i], channels,
+        write_episode(paths[i], env.mjm, times, host["xpos"][:L, i], host["xquat"][:L, i], channels,
                       metadata | {"episode": str(i), "length": str(L)})
-        paths.append(path)
     write_layout(out_dir / "foxglove_layout.json", follow_frame=_root_body(env), reward_components=["total"])
     return paths
 
@@ -152,14 +157,14 @@ def record_checkpoint(rd: RunDir, best: dict, episodes: int, device: str | None 
 
 
 def _record_from_checkpoint(rd: RunDir, arm: int, round_index: int, cand, ckpt_path: Path, episodes: int,
-                            device: str | None, seed: int) -> list[Path]:
+                            device: str | None, seed: int, overwrite: bool = True) -> list[Path]:
     """Rebuild an arm's policy from its checkpoint and write its episodes (the run's config gives task and PPO)."""
     cfg = json.loads(rd.config.read_text())
-    task = get_task(cfg["task"])
+    task = get_task(run_config(rd.path, cfg)["task"])  # the run's copy of a task file
     policy = _policy_from_checkpoint(task, cfg, ckpt_path, device)
     meta = _episode_meta(task.name, arm, round_index, cand, json.dumps(cfg))
     return rollout_and_write(task, policy, cand, episodes, rd.episodes, _prefix(arm, cand.name, round_index), meta,
-                             device=device, seed=seed)
+                             device=device, seed=seed, overwrite=overwrite)
 
 
 @dataclass
@@ -213,13 +218,15 @@ def resolve_arm(rd: RunDir, arm: str | int = "best", round_index: int | None = N
 
 
 def record_run_dir(run_dir: str | Path, arm: str | int = "best", episodes: int = 1,
-                   device: str | None = None, round_index: int | None = None) -> list[Path]:
+                   device: str | None = None, round_index: int | None = None, overwrite: bool = False) -> list[Path]:
     """``orso-warp record RUN_DIR``: rebuild an arm's policy from its rsl-rl checkpoint and record it.
 
     ``arm="best"``: the run's overall best (``summary.json``; its copy under ``best/`` when the run has
-    one). An arm index refers to candidate set ``round_index`` (default: the run's last one).
+    one). An arm index refers to candidate set ``round_index`` (default: the run's last one). Episode
+    files already there (the end of ``train`` records the best arm's) are replaced only with ``overwrite``.
     """
     rd = RunDir(run_dir)
     choice = resolve_arm(rd, arm, round_index)
     cand = candidate_from_code(choice.code, choice.name)
-    return _record_from_checkpoint(rd, choice.arm, choice.round, cand, choice.checkpoint, episodes, device, seed=0)
+    return _record_from_checkpoint(rd, choice.arm, choice.round, cand, choice.checkpoint, episodes, device, seed=0,
+                                   overwrite=overwrite)

@@ -130,6 +130,14 @@ class Task:
 
 
 _REGISTRY: dict[str, Task] = {}
+_SOURCES: dict[str, Path | None] = {}
+"""Task name -> the file that registered it (None: built in code, e.g. with ``dataclasses.replace``)."""
+_LOADED: dict[Path, Task] = {}
+"""Task files already imported by ``load_task_file`` (resolved path -> its TASK)."""
+
+SHIPPED_GYM_IDS = {"cartpole": "orso_warp/Cartpole-v0", "ant": "orso_warp/Ant-v0", "humanoid": "orso_warp/Humanoid-v0",
+                   "ballbalance": "orso_warp/BallBalance-v0", "allegro_hand": "orso_warp/AllegroHand-v0",
+                   "shadow_hand": "orso_warp/ShadowHand-v0", "franka_cabinet": "orso_warp/FrankaCabinet-v0"}
 
 
 def _package_root() -> Path:
@@ -148,21 +156,81 @@ def shipped_task_names() -> list[str]:
     return sorted(p.parent.name for p in root.glob("*/task.py"))
 
 
-def register_task(task: Task, overwrite: bool = False) -> Task:
-    """Make ``task`` available by name (to ``make_env``, the CLI with ``--task-file`` and gymnasium)."""
+def gym_id(name: str) -> str:
+    """A task's gymnasium id: ``orso_warp/`` + the name's "_"-separated parts, each with a capital first
+    letter, + ``-v0`` ("reacher2d" -> "orso_warp/Reacher2d-v0", "my_arm" -> "orso_warp/MyArm-v0").
+    The shipped tasks keep their published ids (``SHIPPED_GYM_IDS``: "ballbalance" -> BallBalance-v0)."""
+    camel = "".join(part[:1].upper() + part[1:] for part in name.split("_"))
+    return SHIPPED_GYM_IDS.get(name, f"orso_warp/{camel}-v0")
+
+
+def register_gym_id(name: str) -> str:
+    """Register the task ``name`` with gymnasium under ``gym_id(name)`` (the entry point is imported on
+    ``gymnasium.make``); returns the id. An id that already names another task is an error."""
+    import gymnasium as gym
+
+    gid = gym_id(name)
+    spec = gym.registry.get(gid)
+    if spec is None:
+        gym.register(id=gid, entry_point="orso_warp.gym_env:OrsoGymEnv", kwargs={"task": name},
+                     disable_env_checker=True)  # the checker expects numpy and a single env  # fmt: skip
+    elif spec.kwargs.get("task") != name:
+        raise ValueError(f"task {name!r}: its gymnasium id {gid} already names task {spec.kwargs.get('task')!r}")
+    return gid
+
+
+def _same_file(a: Path | None, b: Path | None) -> bool:
+    """The same task file: one path, or a byte-identical copy (a run folder's ``task/`` copy of it)."""
+    if a is None or b is None:
+        return False
+    if a == b:
+        return True
+    return a.is_file() and b.is_file() and a.read_bytes() == b.read_bytes()
+
+
+def register_task(task: Task, overwrite: bool = False, source: str | Path | None = None) -> Task:
+    """Make ``task`` available by name: to ``get_task``/``make_env``, ``orso-warp train --task NAME`` in this
+    process, and ``gymnasium.make(gym_id(task.name))``.
+
+    ``source`` is the file that defines the task (default: the file of the module calling ``register_task``).
+    Registering again from the same file (a module imported twice, or a byte-identical copy such as a run
+    folder's) is a no-op that returns the task registered first; a task from another file, or built in
+    code, under a taken name is an error that names both (``overwrite=True`` replaces the entry).
+    """
     if not isinstance(task, Task):
         raise TypeError(f"register_task expects a Task, got {type(task).__name__}")
-    if task.name in _REGISTRY and not overwrite:
-        raise ValueError(f"a task named {task.name!r} is already registered (pass overwrite=True)")
+    if _REGISTRY.get(task.name) is task:
+        return task
+    if source is None:  # the caller's module: a task file that registers its own TASK at import
+        caller = sys._getframe(1).f_globals.get("__file__")
+        source = caller if caller and Path(caller).resolve() != Path(__file__).resolve() else None
+    src = Path(source).resolve() if source is not None else None
+    old = _REGISTRY.get(task.name)
+    if old is not None and not overwrite:
+        if _same_file(_SOURCES.get(task.name), src):
+            return old  # the same file imported again: the task registered first stays
+        where = _SOURCES.get(task.name) or "code"
+        raise ValueError(f"a task named {task.name!r} is already registered (from {where}); {src or 'code'} defines "
+                         f"another one: rename one of them, or pass overwrite=True")
+    register_gym_id(task.name)
     _REGISTRY[task.name] = task
+    _SOURCES[task.name] = src
     return task
 
 
+def task_source(name: str) -> Path | None:
+    """The file the registered task ``name`` came from (None: built in code)."""
+    return _SOURCES.get(name)
+
+
 def load_task_file(path: str | Path) -> Task:
-    """Import a task file and return its module-level ``TASK`` (registering it)."""
+    """Import a task file and return its module-level ``TASK``, registered. A file already loaded is not
+    imported again: its registered task is returned."""
     path = Path(path).resolve()
     if not path.is_file():
         raise FileNotFoundError(f"task file not found: {path}")
+    if path in _LOADED:
+        return _LOADED[path]
     mod_name = f"orso_warp_tasks.{path.parent.name}_{path.stem}"
     spec = importlib.util.spec_from_file_location(mod_name, path)
     assert spec is not None and spec.loader is not None
@@ -172,7 +240,8 @@ def load_task_file(path: str | Path) -> Task:
     task = getattr(module, "TASK", None)
     if not isinstance(task, Task):
         raise ValueError(f"{path} does not define a module-level TASK = Task(...)")
-    return register_task(task, overwrite=True)
+    _LOADED[path] = register_task(task, source=path)
+    return task
 
 
 def get_task(name: str) -> Task:

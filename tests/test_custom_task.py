@@ -1,7 +1,11 @@
-"""A task defined in a file outside the package (tests/custom_task/), registered and used end to end."""
+"""Tasks defined in files outside the package, registered and used end to end: the test pendulum
+(tests/custom_task/) and the guide's reacher (docs/custom-tasks.md, docs/reacher2d/)."""
 
 from __future__ import annotations
 
+import json
+import re
+import shutil
 from pathlib import Path
 
 import gymnasium as gym
@@ -14,8 +18,10 @@ from orso_warp.candidates import load_candidate_file
 from orso_warp.env import RewardSlot
 from orso_warp.task import get_task, load_task_file
 
+ROOT = Path(__file__).resolve().parent.parent
 TASK_FILE = Path(__file__).parent / "custom_task" / "task.py"
 GYM_ID = "orso_warp_tests/Pendulum-v0"
+GUIDE_TASK = ROOT / "docs" / "reacher2d" / "reacher.py"
 
 
 @pytest.fixture(scope="module")
@@ -94,3 +100,103 @@ def test_custom_task_through_gymnasium(task):
     assert obs.shape == (4, 3) and rew.shape == (4,) and torch.isfinite(rew).all()
     assert not (terminated | truncated).any()
     env.close()
+
+
+# -- the guide's task (docs/custom-tasks.md) ---------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def reacher():
+    return load_task_file(GUIDE_TASK)
+
+
+def test_guide_task_loads_once_and_is_a_gymnasium_env(reacher):
+    assert load_task_file(GUIDE_TASK) is reacher  # a file loaded again: not imported again
+    assert get_task(str(GUIDE_TASK)) is reacher and get_task("reacher2d") is reacher
+    # Imported a second time as another module (the file registers its own TASK at import): no error.
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("reacher_again", GUIDE_TASK)
+    spec.loader.exec_module(importlib.util.module_from_spec(spec))
+    assert orso_warp.task.gym_id("reacher2d") == "orso_warp/Reacher2d-v0"
+    env = gym.make("orso_warp/Reacher2d-v0", num_envs=4, device="cpu")
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (4, 10) and env.action_space.shape == (4, 2)
+    for _ in range(3):
+        obs, rew, terminated, truncated, info = env.step(np.zeros((4, 2), dtype=np.float32))
+    assert torch.isfinite(rew).all() and (rew < 0).all()  # the human reward: minus the distance
+    assert torch.isnan(info["episode_metric"]).all()  # no episode has ended yet
+    env.close()
+
+
+def test_another_task_under_a_taken_name_names_both_files(reacher, tmp_path):
+    other = tmp_path / "reacher_v2.py"
+    shutil.copytree(GUIDE_TASK.parent, tmp_path, dirs_exist_ok=True)
+    other.write_text(GUIDE_TASK.read_text().replace("keep it there", "keep it there, version 2"))
+    with pytest.raises(ValueError, match=rf"'reacher2d' is already registered \(from {re.escape(str(GUIDE_TASK))}\); "
+                                         rf"{re.escape(str(other))} defines another one"):
+        load_task_file(other)
+    assert get_task("reacher2d") is reacher
+
+
+def test_make_env_with_a_reward(reacher):
+    rewards = GUIDE_TASK.parent / "rewards"
+    zero = torch.zeros(6, 2)
+    env = orso_warp.make_env("reacher2d", num_envs=6, device="cpu", reward=rewards / "human.py")
+    _, rew, _, _ = env.step(zero)
+    assert torch.allclose(rew, -env.reward_state["distance"])  # zero actions: no action cost
+    env = orso_warp.make_env("reacher2d", num_envs=6, device="cpu", reward=lambda s: (s["distance"], {}))
+    _, rew, _, _ = env.step(zero)
+    assert torch.allclose(rew, env.reward_state["distance"])
+    env = orso_warp.make_env("reacher2d", num_envs=10, device="cpu", reward=rewards)  # a candidate set: 5 blocks
+    assert [(s.name, s.block.start, s.block.stop) for s in env.reward_slots] == [
+        ("action_cost_only", 0, 2), ("far_seeker", 2, 4), ("human", 4, 6), ("near_exp", 6, 8), ("spin", 8, 10)]
+    _, rew, _, _ = env.step(torch.zeros(10, 2))
+    assert (rew[:2] == 0).all() and torch.allclose(rew[2:4], env.reward_state["distance"][2:4])
+    with pytest.warns(UserWarning, match="reacher2d env stepped without a reward"):
+        orso_warp.make_env("reacher2d", num_envs=2, device="cpu").step(torch.zeros(2, 2))
+
+
+def test_readme_example_is_an_excerpt_of_the_guide_task():
+    readme = (ROOT / "README.md").read_text()
+    section = readme[readme.index("## Your own task"):]
+    block = section[section.index("```python\n") + len("```python\n"):section.index("```\n")]
+    lines = [ln for ln in block.splitlines() if ln.strip() and ln.strip() != "..."]
+    source = GUIDE_TASK.read_text().splitlines()
+    positions = [source.index(ln) for ln in lines]  # every line is the file's, in the file's order
+    assert positions == sorted(positions) and len(lines) > 20
+
+
+def test_train_record_and_resume_from_other_folders(reacher, tmp_path, monkeypatch):
+    """A run of a file task works from any working folder, even after the task file moved: it keeps a copy."""
+    from orso_warp.cli import main
+
+    shutil.copytree(GUIDE_TASK.parent, tmp_path / "src" / "reacher2d")
+    for sub in ("a", "b"):
+        (tmp_path / sub).mkdir()
+    monkeypatch.chdir(tmp_path / "a")
+    run = tmp_path / "a" / "runs" / "reacher"
+    main(["train", "--task", "../src/reacher2d/reacher.py", "--num-envs", "10", "--n-iters", "3", "--budget", "1",
+          "--iters-per-step", "1", "--ppo.num-steps-per-env", "8", "--device", "cpu", "--no-progress",
+          "--validation-envs", "5", "--validation-steps", "5", "--eval-episodes", "2", "--preset", "gpu",
+          "--stop-after-s", "0.01", "--run-dir", "runs/reacher"])  # stops after its first selection step
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["task"] == str(tmp_path / "src" / "reacher2d" / "reacher.py") and cfg["task_copy"] == "task/reacher.py"
+    for f in ("reacher.py", "reacher.xml", "rewards/human.py"):
+        assert (run / "task" / f).read_bytes() == (GUIDE_TASK.parent / f).read_bytes()
+    assert len((run / "history.jsonl").read_text().splitlines()) == 1
+
+    (tmp_path / "src").rename(tmp_path / "moved")
+    monkeypatch.chdir(tmp_path / "b")
+    for _ in range(3):  # each resume stops after one more step (--stop-after-s is in the run's config)
+        if not (run / "summary.json").exists():
+            main(["train", "--resume", str(run)])
+    assert len((run / "history.jsonl").read_text().splitlines()) == 3
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["task"] == "reacher2d" and summary["best_candidate"] in {c.stem for c in (run / "candidates").glob("*.py")}
+    recorded = sorted((run / "episodes").glob("*.mcap"))
+    assert len(recorded) == 1  # the best arm's first episode, written when the run ended
+    with pytest.raises(SystemExit):  # it is there: record does not overwrite it without --overwrite
+        main(["record", str(run), "--episodes", "2", "--device", "cpu"])
+    main(["record", str(run), "--episodes", "2", "--device", "cpu", "--overwrite"])
+    assert len(list((run / "episodes").glob("*.mcap"))) == 2

@@ -296,7 +296,11 @@ def test_best_arm_recorded_to_mcap_and_record_command(tmp_path, bank):
         assert "upright" in msgs["/reward"][0][1]
     from orso_warp.cli import main
 
-    main(["record", cfg.run_dir, "--arm", "0", "--episodes", "1", "--device", "cpu"])
+    before = episodes[0].read_bytes()
+    with pytest.raises(SystemExit):  # ep0 is there: record refuses to overwrite it
+        main(["record", cfg.run_dir, "--arm", "0", "--episodes", "1", "--device", "cpu"])
+    assert episodes[0].read_bytes() == before
+    main(["record", cfg.run_dir, "--arm", "0", "--episodes", "1", "--device", "cpu", "--overwrite"])
     assert len(list((Path(cfg.run_dir) / "episodes").glob("*.mcap"))) == 2  # overwrote ep0
     with pytest.raises(SystemExit):
         main(["record", cfg.run_dir, "--arm", "7"])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 
 import mujoco
@@ -213,8 +214,11 @@ def test_unknown_task_lists_known_tasks():
 
 def test_register_task_refuses_duplicates_and_non_tasks():
     task = get_task("cartpole")
-    with pytest.raises(ValueError, match="already registered"):
-        register_task(task)
+    assert register_task(task) is task  # the same task again: a no-op
+    other = dataclasses.replace(task, description="another cartpole")
+    with pytest.raises(ValueError, match=r"already registered \(from .*envs/cartpole/task.py\); .*test_tasks.py defines"):
+        register_task(other)
+    assert register_task(other, overwrite=True) is other and get_task("cartpole") is other
     assert register_task(task, overwrite=True) is task
     with pytest.raises(TypeError, match="expects a Task"):
         register_task("cartpole")  # type: ignore[arg-type]
