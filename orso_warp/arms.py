@@ -20,10 +20,8 @@ One PPO iteration, exactly as rsl-rl's runner does it::
 from __future__ import annotations
 
 import contextlib
-import copy
 import io
 from abc import ABC, abstractmethod
-from dataclasses import asdict, dataclass
 from types import SimpleNamespace
 
 import torch
@@ -31,66 +29,7 @@ from rsl_rl.algorithms import PPO
 from rsl_rl.storage import RolloutStorage
 from tensordict import TensorDict
 
-
-@dataclass
-class PPOConfig:
-    """rsl-rl 6.x PPO hyper-parameters shared by every arm (one full training = ``n_iters``)."""
-
-    num_steps_per_env: int = 24
-    """Rollout length per PPO iteration."""
-    hidden_dims: tuple[int, ...] = (256, 128, 128)
-    """Actor and critic MLP hidden sizes."""
-    activation: str = "elu"
-    init_noise_std: float = 1.0
-    obs_normalization: bool = True
-    """Per-arm empirical observation normaliser (rsl-rl's EmpiricalNormalization)."""
-    learning_rate: float = 1e-3
-    num_learning_epochs: int = 5
-    num_mini_batches: int = 4
-    clip_param: float = 0.2
-    gamma: float = 0.99
-    lam: float = 0.95
-    value_loss_coef: float = 1.0
-    entropy_coef: float = 0.0
-    max_grad_norm: float = 1.0
-    schedule: str = "adaptive"
-    desired_kl: float = 0.01
-
-    def rsl_rl_cfg(self) -> dict:
-        """The rsl-rl 6.x train config dict this dataclass stands for."""
-        model = {
-            "class_name": "MLPModel",
-            "hidden_dims": list(self.hidden_dims),
-            "activation": self.activation,
-            "obs_normalization": self.obs_normalization,
-        }
-        return {
-            "num_steps_per_env": self.num_steps_per_env,
-            "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
-            "multi_gpu": None,
-            "algorithm": {
-                "class_name": "PPO",
-                "learning_rate": self.learning_rate,
-                "num_learning_epochs": self.num_learning_epochs,
-                "num_mini_batches": self.num_mini_batches,
-                "clip_param": self.clip_param,
-                "gamma": self.gamma,
-                "lam": self.lam,
-                "value_loss_coef": self.value_loss_coef,
-                "entropy_coef": self.entropy_coef,
-                "max_grad_norm": self.max_grad_norm,
-                "schedule": self.schedule,
-                "desired_kl": self.desired_kl,
-            },
-            "actor": {
-                **model,
-                "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": self.init_noise_std},
-            },
-            "critic": copy.deepcopy(model),
-        }
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+from orso_warp.config import PPOConfig  # noqa: F401  (defined beside OrsoConfig; imported from here too)
 
 
 class ArmBank(ABC):

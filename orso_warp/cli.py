@@ -12,10 +12,9 @@ from typing import Annotated, Literal
 
 import tyro
 
-from orso_warp.curves import CurvesConfig
-from orso_warp.generate.llm import LLMConfig
-from orso_warp.orso import Orso, OrsoConfig
-from orso_warp.run_dir import json_safe
+# Only the flag dataclasses at import (config.py: no torch), so `--help` and a bad flag answer at once;
+# each command imports what it runs.
+from orso_warp.config import CurvesConfig, LLMConfig, OrsoConfig
 
 log = logging.getLogger("orso_warp")
 
@@ -143,6 +142,9 @@ def apply_preset(cfg: Train) -> Train:
 
 
 def run_train(cmd: Train) -> dict:
+    from orso_warp.orso import Orso
+    from orso_warp.run_dir import json_safe
+
     if cmd.resume:
         run = Orso.resume(cmd.resume)
     else:

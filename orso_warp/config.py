@@ -1,17 +1,106 @@
 """Every knob of an ORSO run, with the paper's defaults (budget B x n_iters, N = n_iters // 100).
 
 ``OrsoConfig`` is what ``orso-warp train`` parses its flags from (tyro) and what a run folder's
-``config.json`` holds; ``--resume`` rebuilds the run from it.
+``config.json`` holds; ``--resume`` rebuilds the run from it. Its parts (``PPOConfig``, ``LLMConfig``)
+and ``CurvesConfig`` are defined here too, with no import of torch, so that the CLI parses its flags
+and prints its help without loading the training stack.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import asdict, dataclass, field, replace
 from typing import Literal
 
-from orso_warp.arms import PPOConfig
-from orso_warp.generate.llm import LLMConfig
+
+@dataclass
+class PPOConfig:
+    """rsl-rl 6.x PPO hyper-parameters shared by every arm (one full training = ``n_iters``)."""
+
+    num_steps_per_env: int = 24
+    """Rollout length per PPO iteration."""
+    hidden_dims: tuple[int, ...] = (256, 128, 128)
+    """Actor and critic MLP hidden sizes."""
+    activation: str = "elu"
+    init_noise_std: float = 1.0
+    obs_normalization: bool = True
+    """Per-arm empirical observation normaliser (rsl-rl's EmpiricalNormalization)."""
+    learning_rate: float = 1e-3
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    clip_param: float = 0.2
+    gamma: float = 0.99
+    lam: float = 0.95
+    value_loss_coef: float = 1.0
+    entropy_coef: float = 0.0
+    max_grad_norm: float = 1.0
+    schedule: str = "adaptive"
+    desired_kl: float = 0.01
+
+    def rsl_rl_cfg(self) -> dict:
+        """The rsl-rl 6.x train config dict this dataclass stands for."""
+        model = {
+            "class_name": "MLPModel",
+            "hidden_dims": list(self.hidden_dims),
+            "activation": self.activation,
+            "obs_normalization": self.obs_normalization,
+        }
+        return {
+            "num_steps_per_env": self.num_steps_per_env,
+            "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
+            "multi_gpu": None,
+            "algorithm": {
+                "class_name": "PPO",
+                "learning_rate": self.learning_rate,
+                "num_learning_epochs": self.num_learning_epochs,
+                "num_mini_batches": self.num_mini_batches,
+                "clip_param": self.clip_param,
+                "gamma": self.gamma,
+                "lam": self.lam,
+                "value_loss_coef": self.value_loss_coef,
+                "entropy_coef": self.entropy_coef,
+                "max_grad_norm": self.max_grad_norm,
+                "schedule": self.schedule,
+                "desired_kl": self.desired_kl,
+            },
+            "actor": {
+                **model,
+                "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": self.init_noise_std},
+            },
+            "critic": copy.deepcopy(model),
+        }
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+
+@dataclass
+class LLMConfig:
+    """Where and how to ask for reward samples."""
+
+    base_url: str = "https://api.openai.com/v1"
+    """OpenAI-compatible API root; ``/chat/completions`` is appended (vLLM, Ollama, llama.cpp serve it too)."""
+    model: str = "gpt-4o"
+    """Model name sent to the server."""
+    api_key_env: str = "OPENAI_API_KEY"
+    """Environment variable holding the API key; may be unset only for a loopback base_url (local servers)."""
+    temperature: float = 1.0
+    """Sampling temperature (high: diverse candidates, as in Eureka)."""
+    timeout_s: float = 60.0
+    """Per-request socket timeout."""
+    max_retries: int = 3
+    """Retries of one request after HTTP 429/5xx, timeouts and connection errors (then LLMError)."""
+    backoff_s: float = 2.0
+    """First retry delay; doubles on each retry (a server's Retry-After wins when it is longer)."""
+    samples_per_call: int = 8
+    """Replies per attempt, requested with ``n``."""
+    max_attempts: int = 10
+    """Attempts (of ``samples_per_call`` samples each) before giving up on reaching k valid samples."""
+    max_tokens: int | None = None
+    """Reply length cap sent to the server; None leaves it to the server."""
+
 
 
 @dataclass
@@ -141,4 +230,29 @@ class OrsoConfig:
         return OrsoConfig(**d, ppo=PPOConfig(**ppo), llm=LLMConfig(**llm))
 
 
-__all__ = ["LLMConfig", "OrsoConfig", "PPOConfig"]
+@dataclass
+class CurvesConfig:
+    """One curve measurement: every candidate of a set, trained to n_iters on num_envs worlds each."""
+
+    task: str = "cartpole"
+    candidates: str | None = None
+    """Candidate folder (default: the task's shipped set). The human reward and the task metric alone
+    ("no design", the sparse baseline) are added when the folder lacks them."""
+    num_envs: int = 4096
+    """Worlds per candidate (the batch holds K x num_envs)."""
+    n_iters: int | None = None
+    """PPO iterations of each candidate's training (None: the task's default)."""
+    seed: int = 0
+    device: str | None = None
+    run_dir: str | None = None
+    """The measurement's run folder (default runs/curves-<task>-s<seed>); ``--resume`` it to continue."""
+    out: str | None = None
+    """The result JSON (default experiments/results/curves/<task>_<set>_s<seed>.json)."""
+    stop_after_s: float | None = None
+    """Stop cleanly before this many seconds (resume later); None: run to the end."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    progress: bool = True
+
+
+
+__all__ = ["CurvesConfig", "LLMConfig", "OrsoConfig", "PPOConfig"]

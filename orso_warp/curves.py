@@ -19,11 +19,10 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from orso_warp.candidates import candidate_files, metric_candidate_code
-from orso_warp.config import OrsoConfig, PPOConfig
+from orso_warp.config import CurvesConfig, OrsoConfig
 from orso_warp.run_dir import RunDir, atomic_write_json, json_safe
 from orso_warp.task import get_task
 
@@ -31,30 +30,6 @@ log = logging.getLogger(__name__)
 
 HUMAN, SPARSE = "human", "task_metric"
 """Names of the two reference candidates a curve set carries (human-normalised score needs both)."""
-
-
-@dataclass
-class CurvesConfig:
-    """One curve measurement: every candidate of a set, trained to n_iters on num_envs worlds each."""
-
-    task: str = "cartpole"
-    candidates: str | None = None
-    """Candidate folder (default: the task's shipped set). The human reward and the task metric alone
-    ("no design", the sparse baseline) are added when the folder lacks them."""
-    num_envs: int = 4096
-    """Worlds per candidate (the batch holds K x num_envs)."""
-    n_iters: int | None = None
-    """PPO iterations of each candidate's training (None: the task's default)."""
-    seed: int = 0
-    device: str | None = None
-    run_dir: str | None = None
-    """The measurement's run folder (default runs/curves-<task>-s<seed>); ``--resume`` it to continue."""
-    out: str | None = None
-    """The result JSON (default experiments/results/curves/<task>_<set>_s<seed>.json)."""
-    stop_after_s: float | None = None
-    """Stop cleanly before this many seconds (resume later); None: run to the end."""
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-    progress: bool = True
 
 
 def curve_set_folder(cfg: CurvesConfig, rd: RunDir) -> Path:

@@ -1,5 +1,5 @@
 """Gymnasium entry points: ``gymnasium.make("orso_warp/Humanoid-v0", num_envs=4096)``; a custom task gets
-``orso_warp/<CamelCase name>-v0`` when it is registered (``task.gym_id``).
+``orso_warp/<CamelCase name>-v0`` when it is registered (``gym_ids.gym_id``).
 
 The env is already vectorised on the device, so, like Isaac Lab and mjlab, it is a ``gym.Env`` with
 ``is_vector_env = True`` whose spaces are batched. Autoreset mode is SAME_STEP (Isaac Lab / rsl-rl
@@ -22,11 +22,12 @@ import numpy as np
 import torch
 
 from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
-from orso_warp.task import SHIPPED_GYM_IDS, get_task, register_gym_id
+from orso_warp.gym_ids import SHIPPED_GYM_IDS
+from orso_warp.task import get_task
 
 GYM_IDS = {gid: name for name, gid in SHIPPED_GYM_IDS.items()}
 """The shipped tasks' ids (registered when ``orso_warp`` is imported); a task registered with
-``register_task`` gets ``task.gym_id(name)`` too."""
+``register_task`` gets ``gym_ids.gym_id(name)`` too."""
 
 
 class OrsoGymEnv(gym.Env):
@@ -89,7 +90,3 @@ class OrsoGymEnv(gym.Env):
 
     def close(self):
         self.env.close()
-
-
-for _task in SHIPPED_GYM_IDS:
-    register_gym_id(_task)

@@ -26,8 +26,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from orso_warp.sim import PhysicsOptions
-from orso_warp.task import Task, shipped_path
+from orso_warp.task import PhysicsOptions, Task, shipped_path
 from orso_warp.task_utils import (
     DeviceConstants,
     actuated_joints,

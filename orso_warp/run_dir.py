@@ -2,6 +2,7 @@
 
     RUN_DIR/
       config.json          resolved configuration (what --resume rebuilds the run from)
+      task/                a task given as a file: its copy (task_copy.py; record, export, --resume load it)
       candidates/          each candidate's code; validation.json with every rejection and its reason
       history.jsonl        one row per selection step (allocation, per-arm task metric, selector state)
       state.pt             resume checkpoint after the last completed selection step (written atomically)

@@ -13,7 +13,6 @@ One ``step()`` = ``frame_skip`` physics steps, captured once as a graph (a CUDA 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -21,26 +20,13 @@ import mujoco_warp as mjw
 import torch
 import warp as wp
 
+from orso_warp.task import PhysicsOptions  # defined with the task API; imported from here too
+
 log = logging.getLogger(__name__)
 
 
 class ModelError(ValueError):
     """An MJCF file that is missing, malformed, or uses something MuJoCo Warp cannot run."""
-
-
-@dataclass
-class PhysicsOptions:
-    """MJCF ``<option>`` overrides applied on load (None: keep the file's value)."""
-
-    timestep: float | None = None
-    integrator: str | None = None
-    """"euler", "implicitfast" or "rk4" (rk4 runs the forward pass 4x per step)."""
-    solver: str | None = None
-    """"newton" or "cg". PGS is not supported by MuJoCo Warp and is replaced by Newton."""
-    cone: str | None = None
-    """"pyramidal" or "elliptic"."""
-    iterations: int | None = None
-    ls_iterations: int | None = None
 
 
 _INTEGRATORS = {

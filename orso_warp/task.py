@@ -13,11 +13,30 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 import torch
 
-from orso_warp.sim import BatchedSim, PhysicsOptions
+from orso_warp.gym_ids import gym_id, register_gym_id  # noqa: F401  (gym_id: part of the task API)
+
+if TYPE_CHECKING:  # sim.py imports MuJoCo Warp (seconds): a task file, `orso-warp tasks` need none of it
+    from orso_warp.sim import BatchedSim
+
+
+@dataclass
+class PhysicsOptions:
+    """MJCF ``<option>`` overrides applied on load by ``sim.load_mjcf`` (None: keep the file's value)."""
+
+    timestep: float | None = None
+    integrator: str | None = None
+    """"euler", "implicitfast" or "rk4" (rk4 runs the forward pass 4x per step)."""
+    solver: str | None = None
+    """"newton" or "cg". PGS is not supported by MuJoCo Warp and is replaced by Newton."""
+    cone: str | None = None
+    """"pyramidal" or "elliptic"."""
+    iterations: int | None = None
+    ls_iterations: int | None = None
+
 
 
 class TaskEnv(Protocol):
@@ -135,10 +154,6 @@ _SOURCES: dict[str, Path | None] = {}
 _LOADED: dict[Path, Task] = {}
 """Task files already imported by ``load_task_file`` (resolved path -> its TASK)."""
 
-SHIPPED_GYM_IDS = {"cartpole": "orso_warp/Cartpole-v0", "ant": "orso_warp/Ant-v0", "humanoid": "orso_warp/Humanoid-v0",
-                   "ballbalance": "orso_warp/BallBalance-v0", "allegro_hand": "orso_warp/AllegroHand-v0",
-                   "shadow_hand": "orso_warp/ShadowHand-v0", "franka_cabinet": "orso_warp/FrankaCabinet-v0"}
-
 
 def _package_root() -> Path:
     """Where envs/ and rewards/ live: inside the installed package, or beside it in a checkout."""
@@ -154,29 +169,6 @@ def shipped_path(*parts: str) -> Path:
 def shipped_task_names() -> list[str]:
     root = shipped_path("envs")
     return sorted(p.parent.name for p in root.glob("*/task.py"))
-
-
-def gym_id(name: str) -> str:
-    """A task's gymnasium id: ``orso_warp/`` + the name's "_"-separated parts, each with a capital first
-    letter, + ``-v0`` ("reacher2d" -> "orso_warp/Reacher2d-v0", "my_arm" -> "orso_warp/MyArm-v0").
-    The shipped tasks keep their published ids (``SHIPPED_GYM_IDS``: "ballbalance" -> BallBalance-v0)."""
-    camel = "".join(part[:1].upper() + part[1:] for part in name.split("_"))
-    return SHIPPED_GYM_IDS.get(name, f"orso_warp/{camel}-v0")
-
-
-def register_gym_id(name: str) -> str:
-    """Register the task ``name`` with gymnasium under ``gym_id(name)`` (the entry point is imported on
-    ``gymnasium.make``); returns the id. An id that already names another task is an error."""
-    import gymnasium as gym
-
-    gid = gym_id(name)
-    spec = gym.registry.get(gid)
-    if spec is None:
-        gym.register(id=gid, entry_point="orso_warp.gym_env:OrsoGymEnv", kwargs={"task": name},
-                     disable_env_checker=True)  # the checker expects numpy and a single env  # fmt: skip
-    elif spec.kwargs.get("task") != name:
-        raise ValueError(f"task {name!r}: its gymnasium id {gid} already names task {spec.kwargs.get('task')!r}")
-    return gid
 
 
 def _same_file(a: Path | None, b: Path | None) -> bool:
@@ -240,8 +232,8 @@ def load_task_file(path: str | Path) -> Task:
     task = getattr(module, "TASK", None)
     if not isinstance(task, Task):
         raise ValueError(f"{path} does not define a module-level TASK = Task(...)")
-    _LOADED[path] = register_task(task, source=path)
-    return task
+    _LOADED[path] = register_task(task, source=path)  # the task registered first, for a copy of a loaded file
+    return _LOADED[path]
 
 
 def get_task(name: str) -> Task:

@@ -145,6 +145,7 @@ def test_make_env_with_a_reward(reacher):
     env = orso_warp.make_env("reacher2d", num_envs=6, device="cpu", reward=rewards / "human.py")
     _, rew, _, _ = env.step(zero)
     assert torch.allclose(rew, -env.reward_state["distance"])  # zero actions: no action cost
+    assert set(env.reward_state) == set(reacher.reward_state_doc)  # every entry documented, nothing more
     env = orso_warp.make_env("reacher2d", num_envs=6, device="cpu", reward=lambda s: (s["distance"], {}))
     _, rew, _, _ = env.step(zero)
     assert torch.allclose(rew, env.reward_state["distance"])
@@ -200,3 +201,7 @@ def test_train_record_and_resume_from_other_folders(reacher, tmp_path, monkeypat
         main(["record", str(run), "--episodes", "2", "--device", "cpu"])
     main(["record", str(run), "--episodes", "2", "--device", "cpu", "--overwrite"])
     assert len(list((run / "episodes").glob("*.mcap"))) == 2
+    main(["export", str(run), "--format", "torchscript"])
+    (meta,) = [json.loads(p.read_text()) for p in (run / "export").glob("*.json")]
+    assert meta["task"]["source"] == str(run / "task" / "reacher.py")  # what play loads
+    main(["play", str(run), "--episodes", "1", "--device", "cpu"])

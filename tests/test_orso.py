@@ -336,3 +336,40 @@ def test_guard_quarantines_a_reward_that_writes_its_state_mid_training():
         g({"qpos": qpos[:, :3], "step": step, "actions": torch.zeros(4, 1)})
     assert g.failure() is not None and "modified state['qpos'] in place" in g.failure()
     assert int(g.call_count) == 3  # steps 0-2 ran; from step 3 on the arm's reward is zero
+
+
+def test_plot_shows_every_selection_step(tmp_path, monkeypatch):
+    """The slot-allocation panel spans each step from the previous row's env steps to its own, the first included."""
+    from types import SimpleNamespace
+
+    import matplotlib.axes
+
+    from orso_warp.plots import plot_run
+
+    drawn = {}
+    real = matplotlib.axes.Axes.stackplot
+
+    def spy(self, x, *ys, **kw):
+        drawn.update(x=list(x), y=np.asarray(ys[0]).tolist(), step=kw.get("step"))
+        return real(self, x, *ys, **kw)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "stackplot", spy)
+    arms = [SimpleNamespace(name=n, curve=[(100, 1.0)], quarantined=False) for n in ("a", "b")]
+    history = [{"env_steps": 100, "slots": [8, 0]}, {"env_steps": 200, "slots": [0, 8]}]
+    plot_run(SimpleNamespace(plot=tmp_path / "plot.png"), arms, history)
+    assert drawn["x"] == [0, 100, 200] and drawn["step"] == "post"
+    assert drawn["y"] == [[1.0, 0.0, 0.0], [0.0, 1.0, 1.0]]  # arm a holds step 0 (0..100), arm b step 1 (100..200)
+    assert (tmp_path / "plot.png").is_file()
+
+
+def test_cpu_presets_fill_defaults_only_and_say_what_they_are(capsys):
+    from orso_warp.cli import CPU_PRESETS, Train, apply_preset
+
+    smoke = apply_preset(Train(task="cartpole", preset="cpu-smoke"))
+    assert (smoke.num_envs, smoke.n_iters, smoke.budget, smoke.device) == (64, 20, 1.0, "cpu")
+    assert "SMOKE TEST" in capsys.readouterr().err
+    learn = apply_preset(Train(task="cartpole", preset="cpu-learn", budget=3.0))  # a flag you pass wins
+    assert (learn.n_iters, learn.budget, learn.iters_per_step) == (CPU_PRESETS["cpu-learn"]["n_iters"], 3.0, 4)
+    assert "separate good from bad candidates" in capsys.readouterr().err
+    gpu = apply_preset(Train(task="cartpole", preset="gpu"))
+    assert gpu.num_envs == 4096 and gpu.device is None

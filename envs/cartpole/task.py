@@ -10,8 +10,7 @@ from pathlib import Path
 
 import torch
 
-from orso_warp.sim import PhysicsOptions
-from orso_warp.task import Task, shipped_path
+from orso_warp.task import PhysicsOptions, Task, shipped_path
 
 HERE = Path(__file__).parent
 MAX_ANGLE = 0.4  # rad; past this the pole counts as fallen

@@ -23,36 +23,14 @@ import urllib.request
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 from urllib.parse import urlparse
 
+from orso_warp.config import LLMConfig  # noqa: F401  (defined beside OrsoConfig; imported from here too)
 from orso_warp.generate import Candidate, Validate, prompts
-from orso_warp.sandbox import ValidationResult
 
-
-@dataclass
-class LLMConfig:
-    """Where and how to ask for reward samples."""
-
-    base_url: str = "https://api.openai.com/v1"
-    """OpenAI-compatible API root; ``/chat/completions`` is appended (vLLM, Ollama, llama.cpp serve it too)."""
-    model: str = "gpt-4o"
-    """Model name sent to the server."""
-    api_key_env: str = "OPENAI_API_KEY"
-    """Environment variable holding the API key; may be unset only for a loopback base_url (local servers)."""
-    temperature: float = 1.0
-    """Sampling temperature (high: diverse candidates, as in Eureka)."""
-    timeout_s: float = 60.0
-    """Per-request socket timeout."""
-    max_retries: int = 3
-    """Retries of one request after HTTP 429/5xx, timeouts and connection errors (then LLMError)."""
-    backoff_s: float = 2.0
-    """First retry delay; doubles on each retry (a server's Retry-After wins when it is longer)."""
-    samples_per_call: int = 8
-    """Replies per attempt, requested with ``n``."""
-    max_attempts: int = 10
-    """Attempts (of ``samples_per_call`` samples each) before giving up on reaching k valid samples."""
-    max_tokens: int | None = None
-    """Reply length cap sent to the server; None leaves it to the server."""
+if TYPE_CHECKING:
+    from orso_warp.sandbox import ValidationResult
 
 
 class LLMError(RuntimeError):
@@ -283,6 +261,8 @@ class LLMGenerator:
             if not batch:
                 continue
             outcomes = self.validate(batch)
+            from orso_warp.sandbox import ValidationResult  # here: importing the sandbox imports torch
+
             for name, code in batch.items():
                 outcome = outcomes.get(name) or ValidationResult(False, "validator returned no result")
                 result.validation[name] = outcome

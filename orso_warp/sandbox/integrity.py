@@ -23,6 +23,10 @@ import operator
 import types
 
 import torch
+
+# torch._dynamo rebinds torch.manual_seed when it is first imported (tensordict and rsl-rl import it): imported
+# here, before the baseline, so that whichever of them loads later does not look like tampering.
+import torch._dynamo  # noqa: F401
 import torch.linalg
 import torch.nn.functional
 import torch.special
