@@ -46,6 +46,7 @@ from orso_warp.run_logger import RunLogger, attach_run_log, human_normalised, lo
 from orso_warp.selectors import Selector, make_selector, weighted_step_utility
 from orso_warp.slots import SlotAllocator
 from orso_warp.task import get_task
+from orso_warp.task_copy import copy_task, run_config
 from orso_warp.utility import MetricWindow
 
 log = logging.getLogger(__name__)
@@ -104,7 +105,7 @@ class Orso:
     def _write_config(self) -> None:
         if self.rd.config.exists():
             raise FileExistsError(f"{self.rd.path} already holds a run; use --resume or another --run-dir")
-        atomic_write_json(self.rd.config, self.cfg.to_dict())
+        atomic_write_json(self.rd.config, self.cfg.to_dict() | copy_task(self.rd.path, self.task, self.cfg.task))
 
     def _new_window(self) -> MetricWindow:
         cfg = self.cfg
@@ -432,7 +433,8 @@ def _read_checkpoint(rd: RunDir) -> tuple[dict, dict | None]:
     """A run folder's config and its last checkpoint (None before the first step ended)."""
     if not rd.exists():
         raise FileNotFoundError(f"no run to resume in {rd.path} (config.json missing)")
-    return json.loads(rd.config.read_text()), torch.load(rd.state, weights_only=False) if rd.state.is_file() else None
+    state = torch.load(rd.state, weights_only=False) if rd.state.is_file() else None
+    return run_config(rd.path, json.loads(rd.config.read_text())), state
 
 
 __all__ = ["Orso", "OrsoConfig", "human_normalised"]
