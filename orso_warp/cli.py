@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import signal
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,7 +16,8 @@ import tyro
 from orso_warp.curves import CurvesConfig
 from orso_warp.generate.llm import LLMConfig
 from orso_warp.orso import Orso, OrsoConfig
-from orso_warp.run_dir import json_safe
+from orso_warp.run_dir import RunDir, json_safe
+from orso_warp.stop import StopSignals
 
 log = logging.getLogger("orso_warp")
 
@@ -28,7 +30,8 @@ class Train(OrsoConfig):
     """Run ORSO: train one PPO policy per reward candidate and select among them online."""
 
     resume: str | None = None
-    """Continue the run in this folder from its last completed selection step (other flags ignored)."""
+    """Continue the run in this folder from its last completed selection step. Flags given with it change
+    the run where that is safe (a larger budget, progress, stop-after-s, ...) and are refused otherwise."""
     preset: Literal["auto", "gpu", "cpu"] = "auto"
     """auto: the CPU preset when no CUDA device is found (flags you pass still win)."""
 
@@ -126,8 +129,10 @@ def apply_preset(cfg: Train) -> Train:
 
 
 def run_train(cmd: Train) -> dict:
-    if cmd.resume:
-        run = Orso.resume(cmd.resume)
+    if cmd.resume:  # the flags given with it (those not at their defaults) are applied where safe, else refused
+        defaults = OrsoConfig()
+        run = Orso.resume(cmd.resume, **{f.name: getattr(cmd, f.name) for f in dataclasses.fields(OrsoConfig)
+                                         if getattr(cmd, f.name) != getattr(defaults, f.name)})
     else:
         cmd = apply_preset(cmd)
         fields = {f.name for f in dataclasses.fields(OrsoConfig)}
@@ -136,9 +141,12 @@ def run_train(cmd: Train) -> dict:
     print(f"[orso] run folder: {run.rd.path}  device: {run.device}  arms: {run.K} "
           f"({', '.join(c.name for c in run.candidates)})", file=sys.stderr)
     try:
-        summary = run.run()
+        summary = run.run(StopSignals())
     except Exception as e:  # its traceback is in RUN_DIR/run.log (Orso logs it)
-        raise TrainingFailed(run.rd.path, run.step_index, e) from e
+        raise TrainingFailed(run.rd, run.saved_steps, e) from e
+    if "message" in summary:  # stopped by SIGINT/SIGTERM: one line, the shell's exit status of that signal
+        print(f"orso-warp: {summary['message']}", file=sys.stderr)
+        raise SystemExit(128 + getattr(signal, summary["stopped"]))
     print(json.dumps(json_safe(summary), indent=2, default=str))  # as summary.json: NaN -> null
     return summary
 
@@ -209,15 +217,15 @@ def run_tasks(cmd: Tasks) -> None:
 class TrainingFailed(Exception):
     """An error inside the training loop (not bad input): where its traceback is and how to go on."""
 
-    def __init__(self, run_dir: Path, step: int, error: Exception):
-        super().__init__(f"training failed in selection step {step}: {type(error).__name__}: {error}\n"
-                         f"  traceback: {run_dir / 'run.log'} (or run again with --debug)\n"
-                         f"  the checkpoint after step {step - 1} is kept; resume with: "
-                         f"orso-warp train --resume {run_dir}")
+    def __init__(self, rd: RunDir, saved_steps: int, error: Exception):
+        super().__init__(f"training failed in selection step {saved_steps}: {type(error).__name__}: {error}\n"
+                         f"  traceback: {rd.log} (or run again with --debug)\n"
+                         f"  {rd.resume_hint(saved_steps)}")
 
 
-INPUT_ERRORS = (FileNotFoundError, FileExistsError, ValueError, KeyError)
-"""Bad input (a missing file, a malformed candidate or task, a bad config value): one clear line."""
+INPUT_ERRORS = (OSError, ValueError, KeyError)
+"""Bad input (a missing file, a malformed candidate or task, a bad config value, a damaged or busy run
+folder) or a file that cannot be written: one clear line."""
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -236,6 +244,9 @@ def main(argv: list[str] | None = None) -> None:
     try:
         {Train: run_train, Record: run_record, Export: run_export, Play: run_play, Generate: run_generate,
          Curves: run_curves, Tasks: run_tasks}[type(cmd)](cmd)
+    except KeyboardInterrupt:  # outside the training loop (which stops cleanly by itself): no traceback
+        print("orso-warp: interrupted", file=sys.stderr)
+        raise SystemExit(130) from None
     except (TrainingFailed, *INPUT_ERRORS) as e:
         if debug:  # the error itself, with its full traceback
             raise (e.__cause__ if isinstance(e, TrainingFailed) else e) from None

@@ -7,8 +7,9 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
-from typing import Literal
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+from typing import Any, Literal
 
 from orso_warp.arms import PPOConfig
 from orso_warp.generate.llm import LLMConfig
@@ -132,13 +133,54 @@ class OrsoConfig:
         return asdict(self)
 
     @staticmethod
-    def from_dict(d: dict) -> OrsoConfig:
+    def from_dict(d: dict, source: str | Path = "config") -> OrsoConfig:
+        """The inverse of ``to_dict``; a key that is no field (of ``source``) is an error naming it."""
         d = dict(d)
-        ppo = d.pop("ppo", {})
+        ppo, llm = dict(d.pop("ppo", {})), dict(d.pop("llm", {}))
+        for prefix, cls, keys in (("", OrsoConfig, d), ("ppo.", PPOConfig, ppo), ("llm.", LLMConfig, llm)):
+            unknown = sorted(set(keys) - {f.name for f in fields(cls)})
+            if unknown:
+                raise ValueError(f"{source}: unknown field {prefix}{unknown[0]} (not in this orso-warp's "
+                                 f"{cls.__name__}; written by another version, or edited): remove it")
         if "hidden_dims" in ppo:
             ppo["hidden_dims"] = tuple(ppo["hidden_dims"])
-        llm = d.pop("llm", {})
         return OrsoConfig(**d, ppo=PPOConfig(**ppo), llm=LLMConfig(**llm))
 
 
-__all__ = ["LLMConfig", "OrsoConfig", "PPOConfig"]
+RESUME_SAFE = frozenset({"budget", "n_iters", "progress", "stop_after_s", "record_episodes", "eval_episodes",
+                         "human_run", "sparse_run", "llm"})
+"""Fields a resumed run may change: how long it goes on and what it reports, never what its checkpoint
+holds (sizes, seeds, the selector, the candidates). Every other change is refused by name."""
+
+
+def config_diff(a: Any, b: Any, prefix: str = "") -> dict[str, tuple[Any, Any]]:
+    """The fields of two configs that differ, dotted (``ppo.hidden_dims``), with both values."""
+    if not (is_dataclass(a) and is_dataclass(b)):
+        return {} if a == b else {prefix.rstrip("."): (a, b)}
+    out: dict[str, tuple[Any, Any]] = {}
+    for f in fields(a):
+        out |= config_diff(getattr(a, f.name), getattr(b, f.name), f"{prefix}{f.name}.")
+    return out
+
+
+def unsafe_changes(old: OrsoConfig, new: OrsoConfig) -> dict[str, tuple[Any, Any]]:
+    """The changes from ``old`` to ``new`` a resume cannot honour: outside ``RESUME_SAFE``, or a new
+    ``n_iters`` that would change the step size or the naive selector's turns."""
+    diff = {k: v for k, v in config_diff(old, new).items() if k.split(".")[0] not in RESUME_SAFE}
+    if old.n_iters != new.n_iters and (old.steps_per_selection != new.steps_per_selection or old.selector == "naive"):
+        diff["n_iters"] = (old.n_iters, new.n_iters)
+    return diff
+
+
+def resumed_config(stored: OrsoConfig, overrides: dict[str, Any]) -> OrsoConfig:
+    """``stored`` with the flags given to ``--resume`` applied, or a ValueError naming each one refused."""
+    new = replace(stored, **overrides)
+    refused = unsafe_changes(stored, new)
+    if refused:
+        named = ", ".join(f"{k} (run: {a!r}, given: {b!r})" for k, (a, b) in refused.items())
+        raise ValueError(f"--resume cannot change {named}: a run keeps these from its start; start a new run "
+                         f"(another --run-dir) to change them. It may change: {', '.join(sorted(RESUME_SAFE))}")
+    return new
+
+
+__all__ = ["RESUME_SAFE", "LLMConfig", "OrsoConfig", "PPOConfig", "config_diff", "resumed_config", "unsafe_changes"]

@@ -119,12 +119,13 @@ def measure_curves(cfg: CurvesConfig, resume: str | None = None) -> dict:
         run = Orso.resume(resume, stop_after_s=cfg.stop_after_s, progress=cfg.progress)
         out = Path(json.loads((run.rd.path / "curves.json").read_text())["out"])
     else:
-        rd = RunDir(cfg.run_dir or f"runs/curves-{get_task(cfg.task).name}-s{cfg.seed}").create()
-        folder = curve_set_folder(cfg, rd)
-        k = len(candidate_files(folder))
-        run = Orso(orso_config(cfg, folder, k, str(rd.path)), rd)
+        rd = RunDir(cfg.run_dir or f"runs/curves-{get_task(cfg.task).name}-s{cfg.seed}")
+        if rd.exists():  # before the set is written into it
+            raise FileExistsError(f"{rd.path} already holds a run; use --resume or another --run-dir")
+        folder = curve_set_folder(cfg, rd.create())
         out = Path(cfg.out) if cfg.out else default_out(cfg)
-        atomic_write_json(run.rd.path / "curves.json", {"out": str(out.resolve())})
+        atomic_write_json(rd.path / "curves.json", {"out": str(out.resolve())})  # before the run is started
+        run = Orso(orso_config(cfg, folder, len(candidate_files(folder)), str(rd.path)), rd)
     try:
         run.run()
         record = json_safe(result(run))  # as the file holds it (lists, null for NaN)

@@ -30,6 +30,7 @@ import torch
 from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
+from orso_warp import checkpoint
 from orso_warp.arms import PPOConfig
 from orso_warp.env import EnvConfig, OrsoEnv
 from orso_warp.provenance import provenance
@@ -134,7 +135,7 @@ def export_run(run_dir: str | Path, arm: str | int = "best", fmt: Literal["onnx"
     task = get_task(cfg["task"])
     ppo_dict = cfg.get("ppo", {})
     ppo = PPOConfig(**{**ppo_dict, "hidden_dims": tuple(ppo_dict.get("hidden_dims", PPOConfig().hidden_dims))})
-    ckpt = torch.load(choice.checkpoint, weights_only=True, map_location="cpu")  # tensors, numbers, names only
+    ckpt = checkpoint.load(choice.checkpoint, map_location="cpu", weights_only=True)  # tensors, numbers, names
     mjm = load_mjcf(task.mjcf, task.physics)
     actor = actor_from_checkpoint(ckpt, ppo, task.num_obs, mjm.nu)
     out = rd.path / "export"

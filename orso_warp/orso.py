@@ -15,12 +15,12 @@ of its own episodes, never its reward (``utility.py``), the selector learns it, 
 - ``run_logger.py``  history, TensorBoard, timeline, plot, summary
 - ``arms.py`` / ``batched_bank.py``  the K PPO learners; ``selectors.py`` the bandits
 
-Checkpointing is the composition of the parts' ``state_dict``s (``state_dict`` / ``load_state_dict``).
+Checkpointing is the composition of the parts' ``state_dict``s (``state_dict`` / ``load_state_dict``),
+written checked (``checkpoint.py``) into a run folder one process holds at a time (``run_dir.py``).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import shutil
@@ -30,19 +30,20 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from orso_warp import sandbox
+from orso_warp import checkpoint, sandbox
 from orso_warp.arm_set import ArmSet, load_first_set, load_round
 from orso_warp.arms import ArmBank, StockArmBank
 from orso_warp.candidates import RewardCandidate, check_integrity
 from orso_warp.collector import RolloutCollector
-from orso_warp.config import OrsoConfig
+from orso_warp.config import OrsoConfig, resumed_config, unsafe_changes
 from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
 from orso_warp.provenance import provenance
 from orso_warp.rounds import Rounds, arm_checkpoint
-from orso_warp.run_dir import RunDir, atomic_torch_save, atomic_write_json, json_safe
+from orso_warp.run_dir import RunDir, RunLock, atomic_write_json, json_safe
 from orso_warp.run_logger import RunLogger, attach_run_log, human_normalised, logged_failure
 from orso_warp.selectors import Selector, make_selector, weighted_step_utility
 from orso_warp.slots import SlotAllocator
+from orso_warp.stop import StopSignals
 from orso_warp.task import get_task
 from orso_warp.utility import MetricWindow
 
@@ -52,20 +53,13 @@ log = logging.getLogger(__name__)
 class Orso:
     """An ORSO run. ``Orso(cfg).run()``; ``Orso.resume(run_dir).run()`` continues a killed run."""
 
-    def __init__(self, cfg: OrsoConfig, run_dir: RunDir | None = None, resuming: bool = False, start_round: int = 0):
+    def __init__(self, cfg: OrsoConfig, run_dir: RunDir | None = None, resuming: bool = False, start_round: int = 0,
+                 lock: RunLock | None = None):
+        # Inputs that can be checked without the folder are checked before it is touched.
         cfg.validate()
         self.task = get_task(cfg.task)
         self.cfg = cfg = cfg.for_task(self.task)
-        if run_dir is None:
-            stamp = time.strftime("%Y%m%d-%H%M%S")
-            name = cfg.baseline if cfg.baseline != "none" else f"{cfg.selector}-{cfg.mode}"
-            run_dir = RunDir(Path(cfg.run_dir or f"runs/{self.task.name}-{name}-{stamp}"))
-        self.rd = run_dir.create()
-        self._log_handler = attach_run_log(self.rd)
-        if not resuming:
-            if self.rd.config.exists():
-                raise FileExistsError(f"{self.rd.path} already holds a run; use --resume or another --run-dir")
-            atomic_write_json(self.rd.config, cfg.to_dict())
+        make_selector(cfg.selector, 1, metric_range=self.task.metric_range, **cfg.selector_args)  # name, constants
         if cfg.generator == "llm" and cfg.rounds > 1 and not resuming:
             from orso_warp.generate.llm import ChatClient, LLMError
 
@@ -73,7 +67,26 @@ class Orso:
                 ChatClient(cfg.llm)
             except LLMError as e:
                 raise ValueError(f"--generator llm: {e}") from None
+        if run_dir is None:
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            name = cfg.baseline if cfg.baseline != "none" else f"{cfg.selector}-{cfg.mode}"
+            run_dir = RunDir(Path(cfg.run_dir or f"runs/{self.task.name}-{name}-{stamp}"))
+        self.rd = run_dir
+        self._lock = lock or run_dir.claim("resume" if resuming else "train", new=not resuming)
+        self._log_handler: logging.Handler | None = None
+        try:
+            self._start(resuming, start_round)
+        except BaseException:
+            self._release()
+            raise
 
+    def _start(self, resuming: bool, start_round: int) -> None:
+        """Build the run in its claimed folder; a new run's start-up ends with its first checkpoint and
+        the ``started`` marker, so a folder without the marker was never a run (and may start again)."""
+        cfg = self.cfg
+        self._log_handler = attach_run_log(self.rd)
+        if not resuming:
+            atomic_write_json(self.rd.config, cfg.to_dict())
         torch.manual_seed(cfg.seed)
         self.rounds = Rounds(start_round)
         cands = load_first_set(cfg, self.task, self.rd, resuming) if start_round == 0 else load_round(self.rd, start_round)
@@ -95,6 +108,13 @@ class Orso:
         self.total_env_steps = 0
         self.step_index = 0
         self.wall_time = 0.0
+        self.saved_steps = 0
+        """Selection steps the checkpoint on disk (state.pt) covers."""
+        self._unsaved_arms = set(range(self.K))
+        """Arms whose rsl-rl checkpoint is older than their learner (only they are rewritten by ``save``)."""
+        if not resuming:
+            checkpoint.save(self.rd.state, self.state_dict())
+            self.rd.mark_started()
 
     def _new_window(self) -> MetricWindow:
         cfg = self.cfg
@@ -137,13 +157,27 @@ class Orso:
         return self.cfg.num_blocks if self.cfg.mode == "split" else 1
 
     # -- the loop ---------------------------------------------------------------------------------
-    def run(self) -> dict:
+    def run(self, stop: StopSignals | None = None) -> dict:
+        """Train until the budget is spent (then ``finish``) or the time limit. With ``stop`` (the CLI's),
+        SIGINT/SIGTERM end the run cleanly too; without, they act as they would anyway."""
+        try:
+            return self._run(stop or StopSignals(enabled=False))
+        except KeyboardInterrupt:  # a second signal: stop at once (the last checkpoint is whole)
+            if stop is None:
+                raise
+            return self.stopped(stop.signal or "SIGINT")
+        finally:
+            self._lock.release()
+
+    def _run(self, stop: StopSignals) -> dict:
         from orso_warp.progress import RunProgress
 
         start, last_step_s = time.monotonic(), 0.0
         limit = self.cfg.stop_after_s
-        with RunProgress(self, enabled=self.cfg.progress) as progress, logged_failure(self):
+        with stop, RunProgress(self, enabled=self.cfg.progress) as progress, logged_failure(self):
             while self.total_env_steps < self.budget_env_steps:
+                if stop.signal is not None:  # the step in progress finished and was saved
+                    return self.stopped(stop.signal)
                 if limit is not None and time.monotonic() - start + 1.2 * last_step_s > limit:
                     log.info("stopping before the %g s limit after step %d; resume with --resume %s", limit,
                              self.step_index - 1, self.rd.path)
@@ -172,12 +206,19 @@ class Orso:
                 progress.update(row)
         return self.finish()
 
+    def stopped(self, signal_name: str) -> dict:
+        """The result of a stop by a signal: the one line that says what is kept and how to go on."""
+        message = f"stopped by {signal_name}: {self.rd.resume_hint(self.saved_steps)}"
+        return {"stopped": signal_name, "message": message, "selection_steps": self.saved_steps,
+                "env_steps": self.total_env_steps, "budget_env_steps": self.budget_env_steps}
+
     def selection_step(self) -> dict:
         """Allocate slots, run N PPO iterations of every arm that has some, update the selector."""
         cfg, stats = self.cfg, self.arms.stats
         blocks = self._choose_blocks()
         slices = self._allocate(blocks)
         active = [k for k, sl in enumerate(slices) if sl is not None]
+        self._unsaved_arms.update(active)
         cs: dict[int, list[float]] = {k: [] for k in active}
         unstable = dict.fromkeys(active, 0)
         losses: dict[int, dict[str, float]] = {}
@@ -261,6 +302,7 @@ class Orso:
         self.arms = ArmSet(cands, self.device, self._new_window, self.round)
         for k in range(self.K):
             self.bank.reset_arm(k)
+        self._unsaved_arms = set(range(self.K))
         self.selector = self._make_selector()
         self.obs = self.slots.clear()
 
@@ -291,6 +333,7 @@ class Orso:
             "torch_rng": torch.get_rng_state(),
             "cuda_rng": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None,
             "rounds": self.rounds.state_dict(),
+            "config": self.cfg.to_dict(),  # what resume checks config.json against
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -312,14 +355,13 @@ class Orso:
         self.log.resume(self.step_index)
 
     def save(self) -> None:
-        """state.pt, then one rsl-rl checkpoint per live arm (each file written atomically)."""
-        atomic_torch_save(self.rd.state, self.state_dict())
-        for k in range(self.K):
-            if k in self.arms.unused():
-                continue
-            path = arm_checkpoint(self.rd, k, self.arms.stats[k].name, self.round)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            atomic_torch_save(path, self.arm_checkpoint(k))
+        """state.pt, then the rsl-rl checkpoint of each live arm that learned since its last one (every
+        file written atomically and checked: ``checkpoint.save``)."""
+        checkpoint.save(self.rd.state, self.state_dict())
+        self.saved_steps = self.step_index
+        for k in sorted(self._unsaved_arms - set(self.arms.unused())):
+            checkpoint.save(arm_checkpoint(self.rd, k, self.arms.stats[k].name, self.round), self.arm_checkpoint(k))
+        self._unsaved_arms.clear()
 
     def arm_checkpoint(self, k: int) -> dict:
         """Arm k's rsl-rl checkpoint (loadable by rsl-rl's own modules) plus where it stands in the run."""
@@ -328,18 +370,36 @@ class Orso:
 
     @classmethod
     def resume(cls, run_dir: str | Path, **overrides) -> Orso:
-        """Continue a run from its last completed selection step (a kill mid-step loses only that step)."""
+        """Continue a run from its last completed selection step (a kill mid-step loses only that step).
+        ``overrides``: config fields to change, applied where safe (``config.RESUME_SAFE``), else refused."""
         rd = RunDir(run_dir)
-        if not rd.exists():
-            raise FileNotFoundError(f"no run to resume in {run_dir} (config.json missing)")
-        cfg = OrsoConfig.from_dict(json.loads(rd.config.read_text()) | overrides)
-        state = torch.load(rd.state, weights_only=False) if rd.state.is_file() else None
-        # The current candidate set is re-read from its round's folder (round 0: candidates/).
-        run = cls(cfg, rd, resuming=True, start_round=state["rounds"]["round"] if state else 0)
-        if state is not None:
+        lock = rd.claim("resume", new=False)
+        try:
+            stored = OrsoConfig.from_dict(rd.read_config(), rd.config)
+            cfg = resumed_config(stored, overrides)
+            state = checkpoint.load(rd.state)
+            changed = unsafe_changes(OrsoConfig.from_dict(state["config"], rd.state), cfg)
+            if changed:
+                key, (old, new) = next(iter(changed.items()))
+                raise checkpoint.CheckpointError(
+                    f"{rd.config}: {key} is {new!r} but {rd.state} was written with {old!r}; a run cannot change "
+                    f"its {key}: restore config.json or start a new run")
+            if cfg != stored:
+                atomic_write_json(rd.config, cfg.to_dict())  # the next resume keeps what this one changed
+            # The current candidate set is re-read from its round's folder (round 0: candidates/).
+            run = cls(cfg, rd, resuming=True, start_round=state["rounds"]["round"], lock=lock)
+        except BaseException:
+            lock.release()
+            raise
+        try:
             run.load_state_dict(state)
-        else:
-            run.log.resume(0)
+        except (RuntimeError, KeyError, ValueError) as e:  # e.g. a tensor of another size than this run's
+            run._release()
+            if isinstance(e, checkpoint.CheckpointError):
+                raise
+            reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise checkpoint.CheckpointError(f"{rd.state} does not fit this run ({type(e).__name__}: {reason}): "
+                                             f"{checkpoint.RESTORE}") from e
         return run
 
     # -- the end ------------------------------------------------------------------------------------
@@ -394,9 +454,16 @@ class Orso:
 
     def close(self) -> None:
         self.log.close()
-        logging.getLogger("orso_warp").removeHandler(self._log_handler)
-        self._log_handler.close()
+        self._release()
         shutil.rmtree(self.rd.path / "validation" / "tmp", ignore_errors=True)
+
+    def _release(self) -> None:
+        """Give the run folder back: its lock and run.log's handler."""
+        self._lock.release()
+        if self._log_handler is not None:
+            logging.getLogger("orso_warp").removeHandler(self._log_handler)
+            self._log_handler.close()
+            self._log_handler = None
 
 
 __all__ = ["Orso", "OrsoConfig", "human_normalised"]

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import torch
 
-from orso_warp import rounds
+from orso_warp import checkpoint, rounds
 from orso_warp.arms import PPOConfig, StockArmBank
 from orso_warp.candidates import GuardedReward, RewardCandidate, candidate_from_code
 from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
@@ -136,7 +136,7 @@ def _policy_from_checkpoint(task: Task, cfg: dict, ckpt_path: Path, device: str 
     ppo_cfg = PPOConfig(**{**ppo, "hidden_dims": tuple(ppo.get("hidden_dims", PPOConfig().hidden_dims))})
     probe = OrsoEnv(task, EnvConfig(num_envs=1, device=device, use_cuda_graph=False))
     bank = StockArmBank(1, probe.get_observations(), probe.num_actions, ppo_cfg, probe.device)
-    bank.load_arm_state_dict(0, torch.load(ckpt_path, weights_only=False, map_location=probe.device))
+    bank.load_arm_state_dict(0, checkpoint.load(ckpt_path, map_location=probe.device, remedy=ARM_REMEDY))
     return lambda obs: bank.act_inference(obs, 0)
 
 
@@ -162,6 +162,22 @@ def _record_from_checkpoint(rd: RunDir, arm: int, round_index: int, cand, ckpt_p
                              device=device, seed=seed)
 
 
+ARM_REMEDY = "restore it, or record/export another arm"
+
+
+def _current_round(rd: RunDir) -> int:
+    """The run's current candidate set: state.pt's, or with state.pt damaged the last set's folder
+    (an arm's own checkpoint does not need state.pt)."""
+    try:
+        return int(checkpoint.load(rd.state)["rounds"]["round"])
+    except checkpoint.CheckpointError as e:
+        r = 0
+        while (rounds.candidates_dir(rd, r + 1) / "validation.json").is_file():
+            r += 1
+        log.warning("%s; taking the last candidate set's folder (round %d)", e, r)
+        return r
+
+
 @dataclass
 class ArmChoice:
     """One trained arm of a run folder: where its checkpoint and reward code are."""
@@ -182,7 +198,7 @@ def resolve_arm(rd: RunDir, arm: str | int = "best", round_index: int | None = N
     """The arm ``record`` would replay: ``"best"`` is summary.json's best over every candidate set (its
     copy under ``best/`` when the run kept one); an index is an arm of set ``round_index`` (default: the last)."""
     if not rd.exists():
-        raise FileNotFoundError(f"{rd.path} is not a run folder (config.json missing)")
+        raise FileNotFoundError(f"{rd.path} is not a run folder ({rd.started.name} missing)")
     summary = json.loads(rd.summary.read_text()) if rd.summary.is_file() else None
     best_ck = None
     if arm == "best":
@@ -197,7 +213,7 @@ def resolve_arm(rd: RunDir, arm: str | int = "best", round_index: int | None = N
         if round_index is None and summary is not None:
             round_index = int(summary.get("round", 0))
         elif round_index is None:
-            round_index = int(torch.load(rd.state, weights_only=False)["rounds"]["round"]) if rd.state.is_file() else 0
+            round_index = _current_round(rd)
     folder = rounds.candidates_dir(rd, round_index)
     if not (folder / "validation.json").is_file():
         raise FileNotFoundError(f"no candidate set for round {round_index}: {folder / 'validation.json'}")
@@ -220,6 +236,10 @@ def record_run_dir(run_dir: str | Path, arm: str | int = "best", episodes: int =
     one). An arm index refers to candidate set ``round_index`` (default: the run's last one).
     """
     rd = RunDir(run_dir)
-    choice = resolve_arm(rd, arm, round_index)
-    cand = candidate_from_code(choice.code, choice.name)
-    return _record_from_checkpoint(rd, choice.arm, choice.round, cand, choice.checkpoint, episodes, device, seed=0)
+    lock = rd.claim("record", new=False)
+    try:
+        choice = resolve_arm(rd, arm, round_index)
+        cand = candidate_from_code(choice.code, choice.name)
+        return _record_from_checkpoint(rd, choice.arm, choice.round, cand, choice.checkpoint, episodes, device, seed=0)
+    finally:
+        lock.release()

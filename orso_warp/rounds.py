@@ -49,8 +49,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from orso_warp import checkpoint
 from orso_warp.generate import Candidate, write_candidate_set
-from orso_warp.run_dir import RunDir, atomic_torch_save, atomic_write_json, json_safe
+from orso_warp.run_dir import RunDir, atomic_write_json, json_safe
 
 log = logging.getLogger(__name__)
 
@@ -374,7 +375,7 @@ class Rounds:
         folder = best_dir(run.rd)
         folder.mkdir(exist_ok=True)
         tag = f"round{best['round']}_{best['arm']}_{best['name']}"
-        atomic_torch_save(folder / f"{tag}.pt", run.arm_checkpoint(best["arm"]))
+        checkpoint.save(folder / f"{tag}.pt", run.arm_checkpoint(best["arm"]))
         (folder / f"{tag}.py").write_text(best["code"])
         best["checkpoint"] = f"best/{tag}.pt"
         info = {k: v for k, v in best.items() if k not in ("utilities", "curve", "rules")}

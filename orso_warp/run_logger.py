@@ -108,8 +108,7 @@ def logged_failure(run):
     except BaseException as e:
         if not isinstance(e, (KeyboardInterrupt, SystemExit)):
             logging.getLogger("orso_warp.orso").exception(
-                "training failed in selection step %d (the checkpoint of step %d is kept)", run.step_index,
-                run.step_index - 1)
+                "training failed in selection step %d (%s)", run.saved_steps, run.rd.resume_hint(run.saved_steps))
         raise
 
 

@@ -168,7 +168,11 @@ def load_task_file(path: str | Path) -> Task:
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     sys.modules[mod_name] = module
-    spec.loader.exec_module(module)
+    try:
+        spec.loader.exec_module(module)
+    except Exception as e:  # the task author's bug: one line naming the file (``--debug`` shows the traceback)
+        del sys.modules[mod_name]
+        raise ValueError(f"task file {path} failed to import: {type(e).__name__}: {e}") from e
     task = getattr(module, "TASK", None)
     if not isinstance(task, Task):
         raise ValueError(f"{path} does not define a module-level TASK = Task(...)")
