@@ -5,16 +5,21 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import os
+import signal
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import tyro
 
 # Only the flag dataclasses at import (config.py: no torch), so `--help` and a bad flag answer at once;
 # each command imports what it runs.
 from orso_warp.config import CurvesConfig, LLMConfig, OrsoConfig
+
+if TYPE_CHECKING:
+    from orso_warp.run_dir import RunDir
 
 log = logging.getLogger("orso_warp")
 
@@ -35,7 +40,8 @@ class Train(OrsoConfig):
     """Run ORSO: train one PPO policy per reward candidate and select among them online."""
 
     resume: str | None = None
-    """Continue the run in this folder from its last completed selection step (other flags ignored)."""
+    """Continue the run in this folder from its last completed selection step. Flags given with it change
+    the run where that is safe (a larger budget, progress, stop-after-s, ...) and are refused otherwise."""
     preset: Literal["auto", "gpu", "cpu-smoke", "cpu-learn"] = "auto"
     """auto: cpu-smoke when no CUDA device is found. cpu-smoke: a smoke test of the whole run in minutes (too
     short for anything to learn); cpu-learn: enough to separate good from bad candidates on two cores (cartpole:
@@ -145,12 +151,15 @@ def run_train(cmd: Train) -> dict:
     from orso_warp import distributed
     from orso_warp.orso import Orso
     from orso_warp.run_dir import json_safe
+    from orso_warp.stop import StopSignals
 
     distributed.init_from_env()  # under torchrun: join the other processes (a no-op otherwise)
     if not distributed.is_rank0():  # one copy of the INFO lines: rank 0's
         logging.getLogger("orso_warp").setLevel(logging.WARNING)
-    if cmd.resume:
-        run = Orso.resume(cmd.resume)
+    if cmd.resume:  # the flags given with it (those not at their defaults) are applied where safe, else refused
+        defaults = OrsoConfig()
+        run = Orso.resume(cmd.resume, **{f.name: getattr(cmd, f.name) for f in dataclasses.fields(OrsoConfig)
+                                         if getattr(cmd, f.name) != getattr(defaults, f.name)})
     else:
         cmd = apply_preset(cmd)
         fields = {f.name for f in dataclasses.fields(OrsoConfig)}
@@ -161,9 +170,13 @@ def run_train(cmd: Train) -> dict:
         print(f"[orso] run folder: {run.rd.path}  device: {run.device}{ranks}  arms: {run.K} "
               f"({', '.join(c.name for c in run.candidates)})", file=sys.stderr)
     try:
-        summary = run.run()
+        summary = run.run(StopSignals())
     except Exception as e:  # its traceback is in RUN_DIR/run.log (Orso logs it)
-        raise TrainingFailed(run.rd.path, run.step_index, e) from e
+        raise TrainingFailed(run.rd, run.saved_steps, e) from e
+    if "message" in summary:  # stopped by SIGINT/SIGTERM: one line, the shell's exit status of that signal
+        if distributed.is_rank0():
+            print(f"orso-warp: {summary['message']}", file=sys.stderr)
+        raise SystemExit(128 + getattr(signal, summary["stopped"]))
     if distributed.is_rank0():
         print(json.dumps(json_safe(summary), indent=2, default=str))  # as summary.json: NaN -> null
     return summary
@@ -235,26 +248,20 @@ def run_tasks(cmd: Tasks) -> None:
 class TrainingFailed(Exception):
     """An error inside the training loop (not bad input): where its traceback is and how to go on."""
 
-    def __init__(self, run_dir: Path, step: int, error: Exception):
-        where = run_dir / "run.log" if distributed.is_rank0() else "above, on this rank's stderr"
+    def __init__(self, rd: RunDir, saved_steps: int, error: Exception):
+        from orso_warp import distributed
+
+        where = rd.log if distributed.is_rank0() else "above, on this rank's stderr"
         peers = ("\n  under torchrun the first failing rank is the one torchrun's report names (the others then "
                  "fail in their next collective)") if distributed.is_distributed() else ""
-        super().__init__(f"training failed in selection step {step}: {type(error).__name__}: {error}\n"
+        super().__init__(f"training failed in selection step {saved_steps}: {type(error).__name__}: {error}\n"
                          f"  traceback: {where} (or run again with --debug)\n"
-                         f"  the checkpoint after step {step - 1} is kept; resume with: {resume_command(run_dir)}"
-                         f"{peers}")
+                         f"  {rd.resume_hint(saved_steps)}{peers}")
 
 
-def resume_command(run_dir: Path) -> str:
-    """How to continue a run: with torchrun and as many processes when it had several."""
-    if not distributed.is_distributed():
-        return f"orso-warp train --resume {run_dir}"
-    return (f"torchrun --nproc-per-node {distributed.world_size()} [--nnodes ...] -m orso_warp.cli train "
-            f"--resume {run_dir}")
-
-
-INPUT_ERRORS = (FileNotFoundError, FileExistsError, ValueError, KeyError)
-"""Bad input (a missing file, a malformed candidate or task, a bad config value): one clear line."""
+INPUT_ERRORS = (OSError, ValueError, KeyError)
+"""Bad input (a missing file, a malformed candidate or task, a bad config value, a damaged or busy run
+folder) or a file that cannot be written: one clear line."""
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -273,11 +280,15 @@ def main(argv: list[str] | None = None) -> None:
     try:
         {Train: run_train, Record: run_record, Export: run_export, Play: run_play, Generate: run_generate,
          Curves: run_curves, Tasks: run_tasks}[type(cmd)](cmd)
+    except KeyboardInterrupt:  # outside the training loop (which stops cleanly by itself): no traceback
+        print("orso-warp: interrupted", file=sys.stderr)
+        raise SystemExit(130) from None
     except (TrainingFailed, *INPUT_ERRORS) as e:
         if debug:  # the error itself, with its full traceback
             raise (e.__cause__ if isinstance(e, TrainingFailed) else e) from None
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
-        where = f" (rank {distributed.rank()} of {distributed.world_size()})" if distributed.is_distributed() else ""
+        world = int(os.environ.get("WORLD_SIZE", "1"))  # torchrun's (read here: torch may not be loaded)
+        where = f" (rank {os.environ.get('RANK', '?')} of {world})" if world > 1 else ""
         print(f"orso-warp: error{where}: {msg}", file=sys.stderr)
         raise SystemExit(1 if isinstance(e, TrainingFailed) else 2) from None
 
