@@ -112,7 +112,8 @@ def test_report_builds_results_page_from_curve_files(tmp_path):
     results, docs = tmp_path / "results", tmp_path / "docs"
     (results / "curves").mkdir(parents=True)
     for seed in (0, 1):
-        record = toy_curves().record | {"complete": True, "num_envs": 16, "metric": "toy",
+        record = toy_curves().record | {"complete": True, "num_envs": 16, "metric": "toy", "wall_time_s": 30.0,
+                                        "iterations_done": toy_curves().record["n_iters"],
                                         "provenance": {"device": "CPU test", "date": "d", "commit": "c",
                                                        "versions": {}}}
         record["curves"] = {n: {"cs": list(map(float, c["cs"]))} for n, c in record["curves"].items()}
@@ -123,3 +124,4 @@ def test_report_builds_results_page_from_curve_files(tmp_path):
     assert "| d3rb |" in page and "naive / ORSO" in page and "| slow_best |" in page
     assert (docs / "results" / "toy_shipped.png").is_file()
     assert "No live runs are committed yet" in page
+    assert "the curve run's own rate" in page  # the wall-clock axis, without a live single-mode run
