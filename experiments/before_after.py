@@ -54,12 +54,16 @@ def main() -> None:
     rows = [json.loads(line) for line in (Path(a.run_dir) / "history.jsonl").read_text().splitlines() if line]
     curve = [[r["env_steps"], r["utility"][0]] for r in rows]
     src = Path(orso_warp.__file__).resolve().parent
-    result = {"task": a.task, "label": a.label, "seed": a.seed, "bank": a.bank, "num_envs": a.num_envs, "n_iters": a.n_iters,
+    # The run's own records: what it trained with and on which card (the collecting process may not know).
+    run_cfg = json.loads((Path(a.run_dir) / "config.json").read_text())
+    prov_file = Path(a.run_dir) / "provenance.json"
+    prov = json.loads(prov_file.read_text()) if prov_file.is_file() else provenance()
+    result = {"task": a.task, "label": a.label, "seed": a.seed, "bank": a.bank, "num_envs": run_cfg["num_envs"], "n_iters": run_cfg["n_iters"],
               "iters_per_step": a.iters_per_step, "wall_time_s": None if a.collect_only else round(wall, 1),
               "complete": not a.collect_only, "curve": curve,
               "final_task_score": summary.get("task_score"), "orso_warp_path": str(src),
               "commit": a.commit, "config_fields_dropped": sorted(set(wanted) - known),
-              "provenance": provenance()}
+              "provenance": prov}
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(result, indent=1))
     print(a.task, a.label, "final", curve[-1] if curve else None, "wall", round(wall, 1))

@@ -4,8 +4,9 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E
-# A-C ran on 2026-12-15 (docs/benchmarks.md); D and E on 2026-12-17.
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H
+# A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
+# full length, for a session with more device time).
 set -u
 out=${1:?out dir}
 part=${2:?part A, B or C}
@@ -105,7 +106,7 @@ print(sys.argv[1], 'score', s['task_score'], 'wall', s['wall_time_s'])" $t runs/
   timeout ${BA_TIMEOUT:-520} python experiments/before_after.py --task ant --label after-stock --bank stock --n-iters ${BA_ITERS:-300} \
     --run-dir runs/ba_ant_after-stock --out experiments/results/before_after/ant_after-stock.json \
     --commit ${ORSO_COMMIT:-unknown} > runs/ba_ant_after-stock.log 2>&1 || python experiments/before_after.py --task ant \
-    --label after-stock --bank stock --n-iters 300 --run-dir runs/ba_ant_after-stock --collect-only \
+    --label after-stock --bank stock --n-iters ${BA_ITERS:-300} --run-dir runs/ba_ant_after-stock --collect-only \
     --out experiments/results/before_after/ant_after-stock.json --commit ${ORSO_COMMIT:-unknown} >> runs/ba_ant_after-stock.log 2>&1 &
   wait
   tail -n 3 runs/learn_*.log runs/ba_*.log | tee "$out/learn_new_and_before_after.txt"
@@ -128,6 +129,31 @@ G)
   timeout 100 python experiments/bench_train.py --ks 8 --steps 3 --warmup 1 --cases one one_batched split_batched \
     2>&1 | tee "$out/bench_train.txt"
   BA_ITERS=200 BA_TIMEOUT=200 LEARN_TIMEOUT=200 bash "$0" "$out" E
+  ;;
+H)
+  # After G on the same warm machine (2026-12-19): the profile of one iteration (issue 18), alone on the
+  # card; then 200-iteration human-reward learning checks of two new tasks (issue 15) beside cartpole's
+  # parametric-16 curves (issue 14)
+  timeout 130 python experiments/profile_iteration.py --task humanoid --bank batched 2>&1 | head -45 \
+    | tee "$out/profile_batched.txt"
+  mkdir -p runs
+  for t in allegro_hand franka_cabinet; do
+    timeout 290 python -c "import sys
+from orso_warp.orso import Orso, OrsoConfig
+s = Orso(OrsoConfig(task=sys.argv[1], baseline='human', n_iters=200, budget=1, iters_per_step=10, progress=False,
+                    stop_after_s=270, run_dir=sys.argv[2], record_episodes=0)).run()
+print(sys.argv[1], s)" $t runs/learn200_$t > runs/learn200_$t.log 2>&1 &
+  done
+  timeout 290 bash -c "$(declare -f curves); curves cartpole 0 260 - cartpole_parametric16" > runs/cp16.log 2>&1
+  wait
+  tail -n 4 runs/learn200_*.log runs/cp16.log | tee "$out/learn200_cp16.txt"
+  for t in allegro_hand franka_cabinet; do  # each selection step's utility (10 PPO iterations a step)
+    echo "== $t: step env_steps utility" >> "$out/learn200_cp16.txt"
+    python -c "import json, sys
+for line in open(sys.argv[1]): r = json.loads(line); print(r['step'], r['env_steps'], r['utility'])" \
+      runs/learn200_$t/history.jsonl >> "$out/learn200_cp16.txt"
+  done
+  cp experiments/results/curves/cartpole_parametric16_s0.json "$out/" 2>/dev/null
   ;;
 esac
 ls -la "$out"

@@ -71,12 +71,14 @@ def main() -> None:
     print("| range | calls | wall ms (CPU side) | share | GPU ms |")
     print("|---|---|---|---|---|")
     for label in RANGES:
-        e = next((e for e in events if e.key == label), None)
-        if e is None:
+        # A range appears twice: its CPU-side event and its GPU-side span (the kernels it launched), whose
+        # device time is the GPU ms (reading the first match alone gave ~0 GPU ms on 2026-12-19).
+        same = [e for e in events if e.key == label]
+        if not same:
             continue
-        cpu_ms = e.cpu_time_total / 1e3
-        gpu_ms = e.device_time_total / 1e3
-        print(f"| {label} | {e.count} | {cpu_ms:.1f} | {cpu_ms / (wall * 1e3):.0%} | {gpu_ms:.1f} |")
+        cpu_ms = max(e.cpu_time_total for e in same) / 1e3
+        gpu_ms = max(max(e.device_time_total, e.self_device_time_total) for e in same) / 1e3
+        print(f"| {label} | {same[0].count} | {cpu_ms:.1f} | {cpu_ms / (wall * 1e3):.0%} | {gpu_ms:.1f} |")
     print(events.table(sort_by="self_device_time_total", row_limit=15))
     if args.trace:
         prof.export_chrome_trace(args.trace)

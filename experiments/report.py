@@ -8,7 +8,9 @@ Inputs (each with its card, commit, versions and date inside):
 - ``experiments/results/curves/<task>_<set>_s<seed>.json``: ``orso-warp curves`` (every candidate of a set
   trained to n_iters on its own num_envs worlds; per-iteration task metric of each);
 - ``experiments/results/live/<task>_<name>.json``: the summary, per-step env steps and chosen arms of a live
-  ORSO run on the same candidates (``experiments/live_run.py``).
+  ORSO run on the same candidates (``experiments/live_run.py``);
+- ``experiments/results/before_after/<task>_<label>.json``: one human-reward training's utility curve on a
+  given tree (``experiments/before_after.py``: issue 21's before/after, issue 18's stock vs batched bank).
 Never mixes CPU and GPU curves in one comparison: curve files are grouped by (task, set, device).
 """
 
@@ -156,7 +158,13 @@ def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path, results: 
     lines += [f"Task score ({first.record.get('metric', 'task metric')}) of the picked arm (the final evaluation's "
               f"pick) at budget B full trainings, mean ± 95% CI over {seeds} replay seeds x {len(sets)} curve "
               f"seed(s); the human reward alone reaches {np.mean(human):.4g} in one full training:", ""]
-    lines += header + raw_table + ["", "The same, human-normalised:", ""] + header + table + [""]
+    lines += header + raw_table + [""]
+    if np.all(np.isclose(human, sparse)):  # (score - sparse) / |human - sparse| divides by zero on every seed
+        lines += ["No human-normalised scores: the task metric alone scores what the human reward does on every "
+                  "curve seed, so the normalisation is undefined; every candidate of such a set is a good reward "
+                  "and selection cannot be told apart from luck on it.", ""]
+    else:
+        lines += ["The same, human-normalised:", ""] + header + table + [""]
 
     # Env steps to human level, ORSO (D3RB) vs naive.
     for m in ("d3rb", "ed2rb"):
@@ -226,6 +234,50 @@ def live_report(results: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def before_after_report(results: Path, plot_dir: Path, docs: Path) -> str:
+    """Human-reward curves of one task on two trees (or two banks), compared at the env steps both reached."""
+    files = sorted((results / "before_after").glob("*.json"))
+    if not files:
+        return ""
+    by_task: dict[str, list[dict]] = defaultdict(list)
+    for path in files:
+        by_task[json.loads(path.read_text())["task"]].append(json.loads(path.read_text()))
+    lines = ["## Before / after: the human reward's learning curve on two versions of the code", "",
+             "`experiments/before_after.py` trains the task's human reward alone (`--baseline human`, batched bank "
+             "unless named) on whichever tree is on PYTHONPATH; *before* is the tree before issue 21's changes "
+             "(commit dab63b1: joint order, projected gravity, the metric over every stable control step), *after* "
+             "the commit named in each file. The curve is each selection step's utility (m/s toward the target). "
+             "The runs shared the card with each other (learning curves, not timings) and were cut at a time box, "
+             "so they are compared at the largest env-step count every run of the task reached. Before the change "
+             "the metric averaged finished episodes only, so early points of the two are not the same measure.", "",
+             "| task | run | commit | bank | env steps reached | utility at the task's common env steps (mean of "
+             "the last 3 steps up to there) | utility at the run's last steps (same mean) |",
+             "|---|---|---|---|---|---|---|"]
+    for task, runs in sorted(by_task.items()):
+        common = min(r["curve"][-1][0] for r in runs)
+        fig, ax = plt.subplots(figsize=(6, 3.2))
+        for r in sorted(runs, key=lambda r: r["label"]):
+            steps, util = np.array([c[0] for c in r["curve"]]), np.array([np.nan if c[1] is None else c[1]
+                                                                          for c in r["curve"]])
+            upto = util[steps <= common]
+            ax.plot(steps / 1e6, util, label=f"{r['label']} ({r['commit']}, {r['bank']})")
+            lines.append(f"| {task} | {r['label']} | {r['commit']} | {r['bank']} | {steps[-1] / 1e6:.1f} M "
+                         f"(of {r['n_iters'] * r['num_envs'] * 24 / 1e6:.1f} M) | {np.nanmean(upto[-3:]):.3g} at "
+                         f"{common / 1e6:.1f} M | {np.nanmean(util[-3:]):.3g} |")
+        ax.axvline(common / 1e6, color="gray", lw=0.8, ls=":")
+        ax.set_xlabel("env steps (M)")
+        ax.set_ylabel("utility (m/s toward the target)")
+        ax.set_title(f"{task}: human reward, before / after", fontsize=9)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        plot = plot_dir / f"{task}_before_after.png"
+        fig.savefig(plot, dpi=110)
+        plt.close(fig)
+        lines.append(f"| | ![{task}]({plot.relative_to(docs)}) | | | | | |")
+    dev = {json.loads(f.read_text())["provenance"]["device"] for f in files}
+    return "\n".join(lines + ["", f"Card: {', '.join(sorted(dev))}; each file has its date and versions.", ""])
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=30, help="replay seeds per curve seed")
@@ -246,6 +298,7 @@ def main(argv: list[str] | None = None) -> None:
     for key, entries in sorted(groups.items()):
         parts.append(group_report(key, entries, args.seeds, plot_dir, args.docs, args.results))
     parts.append(live_report(args.results))
+    parts.append(before_after_report(args.results, plot_dir, args.docs))
     (args.docs / "results.md").write_text("\n".join(parts))
     print(f"wrote {args.docs / 'results.md'} ({len(groups)} curve groups)")
 
