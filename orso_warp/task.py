@@ -41,9 +41,11 @@ class PhysicsOptions:
 
 class TaskEnv(Protocol):
     """What a task's functions may read and write of the env (``OrsoEnv`` is one). Per-world tensors
-    are (num_envs, ...) on ``device``; write them in place (captured CUDA graphs hold their addresses)."""
+    are (num_envs, ...) on ``device``; write them in place (captured CUDA graphs hold their addresses).
+    docs/custom-tasks.md (section 3) says when each is fresh."""
 
     num_envs: int
+    num_actions: int
     device: torch.device
     sim: BatchedSim
     """The batched simulator: torch views ``qpos`` (N, nq), ``qvel`` (N, nv), ``ctrl``, ``xpos``, ``xquat``, ..."""
@@ -53,6 +55,8 @@ class TaskEnv(Protocol):
     """(N, num_actions) this step's actions, clamped to [-1, 1] (before ``action_scale``)."""
     last_terminated: torch.Tensor
     """(N,) bool, the worlds whose episode failed this step."""
+    episode_length_buf: torch.Tensor
+    """(N,) long, control steps of the current episode, this one included (0 after a reset)."""
     dt: float
     """The control step, s (frame_skip x the MJCF timestep)."""
     dt_tensor: torch.Tensor

@@ -168,6 +168,40 @@ def test_readme_example_is_an_excerpt_of_the_guide_task():
     assert positions == sorted(positions) and len(lines) > 20
 
 
+def _guide_table(heading: str) -> list[list[str]]:
+    """The rows (cells) of the first table under ``heading`` in docs/custom-tasks.md."""
+    guide = (ROOT / "docs" / "custom-tasks.md").read_text()
+    section = guide[guide.index(heading):].split("\n## ", 1)[0]
+    rows = [ln for ln in section.splitlines() if ln.startswith("| ") and not ln.startswith("|---")]
+    return [[c.strip() for c in row.strip("|").split(" | ")] for row in rows[1:]]  # the header row left out
+
+
+def test_guide_lists_every_task_field():
+    import dataclasses
+
+    listed = {name for cells in _guide_table("## 2. The `Task`") for name in re.findall(r"`(\w+)", cells[0])}
+    assert listed == {f.name for f in dataclasses.fields(orso_warp.Task)}
+
+
+def test_guide_env_attributes_exist_with_their_shapes(reacher):
+    """Every env attribute the guide's table names is on a real env; those documented (N, ...) have N rows."""
+    n = 3
+    env = orso_warp.make_env("reacher2d", num_envs=n, device="cpu", reward="human")
+    env.step(torch.zeros(n, env.num_actions))
+    rows = _guide_table("## 3. What a task function may read and write")
+    assert len(rows) > 10
+    for cells in rows:
+        names, shapes = re.findall(r"`env\.([\w.]+)", cells[0]), re.findall(r"`\(([^`]*)\)`", cells[1])
+        assert names, cells
+        for i, name in enumerate(names):
+            value = env
+            for part in name.split("."):
+                value = getattr(value, part)  # AttributeError: the guide names what the env does not have
+            if isinstance(value, torch.Tensor) and i < len(shapes) and shapes[i].startswith("N"):
+                assert value.shape[0] == n and value.dim() == len([d for d in shapes[i].split(",") if d.strip()]), (name, shapes[i])
+    assert env.sim.body_id("fingertip") > 0 and env.sim.joint_qpos_adr("joint1") == 1
+
+
 def test_train_record_and_resume_from_other_folders(reacher, tmp_path, monkeypatch):
     """A run of a file task works from any working folder, even after the task file moved: it keeps a copy."""
     from orso_warp.cli import main
