@@ -28,7 +28,8 @@ CPU_PRESETS: dict[str, dict[str, float | int]] = {
     # two cores. Each candidate gets a few PPO iterations: nothing learns and the pick is noise.
     "cpu-smoke": {"num_envs": 64, "n_iters": 20, "budget": 1.0, "validation_envs": 8, "validation_steps": 20},
     # Enough training to tell good candidates from bad ones on two cores: cartpole's shipped set in about
-    # 10 minutes, most pulls to its good candidates and one of them picked (docs/benchmarks.md).
+    # 10 minutes, a good candidate picked by the final evaluation; D3RB's pulls over its 50 selection steps
+    # are still a round robin (docs/benchmarks.md).
     "cpu-learn": {"num_envs": 64, "n_iters": 100, "budget": 2.0, "iters_per_step": 4, "validation_envs": 8,
                   "validation_steps": 20},
 }
