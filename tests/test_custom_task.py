@@ -20,7 +20,7 @@ from orso_warp.task import get_task, load_task_file
 
 ROOT = Path(__file__).resolve().parent.parent
 TASK_FILE = Path(__file__).parent / "custom_task" / "task.py"
-GYM_ID = "orso_warp_tests/Pendulum-v0"
+GYM_ID = "orso_warp/TestPendulum-v0"  # gym_ids.gym_id("test_pendulum")
 GUIDE_TASK = ROOT / "docs" / "reacher2d" / "reacher.py"
 
 
@@ -90,9 +90,7 @@ def test_custom_task_time_out(task):
 
 
 def test_custom_task_through_gymnasium(task):
-    if GYM_ID not in gym.registry:
-        gym.register(id=GYM_ID, entry_point="orso_warp.gym_env:OrsoGymEnv", kwargs={"task": "test_pendulum"},
-                     disable_env_checker=True)
+    assert gym.registry[GYM_ID].kwargs == {"task": "test_pendulum"}  # registered with the task
     env = gym.make(GYM_ID, num_envs=4, device="cpu")
     obs, _ = env.reset(seed=0)
     assert obs.shape == (4, 3) and env.action_space.shape == (4, 1)
