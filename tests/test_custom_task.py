@@ -166,6 +166,37 @@ def test_readme_example_is_an_excerpt_of_the_guide_task():
     assert positions == sorted(positions) and len(lines) > 20
 
 
+def test_run_copy_of_a_task_holds_every_file_its_mjcf_names(reacher, tmp_path):
+    """copy_task follows <include> and the compiler's meshdir: the copy loads in MuJoCo with the original gone."""
+    import dataclasses
+
+    from orso_warp.sim import load_mjcf
+    from orso_warp.task_copy import copy_task, mjcf_files
+
+    src = tmp_path / "src"
+    for sub in ("assets/meshes", "parts", "rewards"):
+        (src / sub).mkdir(parents=True)
+    (src / "assets" / "meshes" / "tet.obj").write_text(
+        "v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nv 0 0 0.1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    (src / "parts" / "arm.xml").write_text('<mujoco><worldbody><body name="arm"><joint name="hinge" type="hinge"/>'
+                                           '<geom type="mesh" mesh="tet"/></body></worldbody></mujoco>')
+    (src / "model.xml").write_text('<mujoco><compiler meshdir="assets/meshes"/><asset><mesh name="tet" file="tet.obj"/>'
+                                   '</asset><include file="parts/arm.xml"/></mujoco>')
+    shutil.copy(reacher.human_reward, src / "rewards" / "human.py")
+    (src / "task.py").write_text("# the task file itself: copied as it is\n")
+    task = dataclasses.replace(reacher, name="copy_test", mjcf=src / "model.xml", human_reward=src / "rewards" / "human.py")
+    rel = {"model.xml", "parts/arm.xml", "assets/meshes/tet.obj"}
+    assert {str(f.relative_to(src)) for f in mjcf_files(task.mjcf)} == rel
+
+    entries = copy_task(tmp_path / "run", task, str(src / "task.py"))
+    assert entries == {"task": str(src / "task.py"), "task_copy": "task/task.py"}
+    shutil.rmtree(src)
+    copied = tmp_path / "run" / "task"
+    assert {str(f.relative_to(copied)) for f in copied.rglob("*") if f.is_file()} == rel | {"task.py", "rewards/human.py"}
+    mjm = load_mjcf(copied / "model.xml")
+    assert (mjm.nbody, mjm.nmesh, mjm.njnt) == (2, 1, 1)
+
+
 def _guide_table(heading: str) -> list[list[str]]:
     """The rows (cells) of the first table under ``heading`` in docs/custom-tasks.md."""
     guide = (ROOT / "docs" / "custom-tasks.md").read_text()
