@@ -20,7 +20,7 @@ from orso_warp.task import get_task, load_task_file
 
 ROOT = Path(__file__).resolve().parent.parent
 TASK_FILE = Path(__file__).parent / "custom_task" / "task.py"
-GYM_ID = "orso_warp_tests/Pendulum-v0"
+GYM_ID = "orso_warp/TestPendulum-v0"  # gym_ids.gym_id("test_pendulum")
 GUIDE_TASK = ROOT / "docs" / "reacher2d" / "reacher.py"
 
 
@@ -90,9 +90,7 @@ def test_custom_task_time_out(task):
 
 
 def test_custom_task_through_gymnasium(task):
-    if GYM_ID not in gym.registry:
-        gym.register(id=GYM_ID, entry_point="orso_warp.gym_env:OrsoGymEnv", kwargs={"task": "test_pendulum"},
-                     disable_env_checker=True)
+    assert gym.registry[GYM_ID].kwargs == {"task": "test_pendulum"}  # registered with the task
     env = gym.make(GYM_ID, num_envs=4, device="cpu")
     obs, _ = env.reset(seed=0)
     assert obs.shape == (4, 3) and env.action_space.shape == (4, 1)
@@ -166,6 +164,71 @@ def test_readme_example_is_an_excerpt_of_the_guide_task():
     source = GUIDE_TASK.read_text().splitlines()
     positions = [source.index(ln) for ln in lines]  # every line is the file's, in the file's order
     assert positions == sorted(positions) and len(lines) > 20
+
+
+def test_run_copy_of_a_task_holds_every_file_its_mjcf_names(reacher, tmp_path):
+    """copy_task follows <include> and the compiler's meshdir: the copy loads in MuJoCo with the original gone."""
+    import dataclasses
+
+    from orso_warp.sim import load_mjcf
+    from orso_warp.task_copy import copy_task, mjcf_files
+
+    src = tmp_path / "src"
+    for sub in ("assets/meshes", "parts", "rewards"):
+        (src / sub).mkdir(parents=True)
+    (src / "assets" / "meshes" / "tet.obj").write_text(
+        "v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nv 0 0 0.1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    (src / "parts" / "arm.xml").write_text('<mujoco><worldbody><body name="arm"><joint name="hinge" type="hinge"/>'
+                                           '<geom type="mesh" mesh="tet"/></body></worldbody></mujoco>')
+    (src / "model.xml").write_text('<mujoco><compiler meshdir="assets/meshes"/><asset><mesh name="tet" file="tet.obj"/>'
+                                   '</asset><include file="parts/arm.xml"/></mujoco>')
+    shutil.copy(reacher.human_reward, src / "rewards" / "human.py")
+    (src / "task.py").write_text("# the task file itself: copied as it is\n")
+    task = dataclasses.replace(reacher, name="copy_test", mjcf=src / "model.xml", human_reward=src / "rewards" / "human.py")
+    rel = {"model.xml", "parts/arm.xml", "assets/meshes/tet.obj"}
+    assert {str(f.relative_to(src)) for f in mjcf_files(task.mjcf)} == rel
+
+    entries = copy_task(tmp_path / "run", task, str(src / "task.py"))
+    assert entries == {"task": str(src / "task.py"), "task_copy": "task/task.py"}
+    shutil.rmtree(src)
+    copied = tmp_path / "run" / "task"
+    assert {str(f.relative_to(copied)) for f in copied.rglob("*") if f.is_file()} == rel | {"task.py", "rewards/human.py"}
+    mjm = load_mjcf(copied / "model.xml")
+    assert (mjm.nbody, mjm.nmesh, mjm.njnt) == (2, 1, 1)
+
+
+def _guide_table(heading: str) -> list[list[str]]:
+    """The rows (cells) of the first table under ``heading`` in docs/custom-tasks.md."""
+    guide = (ROOT / "docs" / "custom-tasks.md").read_text()
+    section = guide[guide.index(heading):].split("\n## ", 1)[0]
+    rows = [ln for ln in section.splitlines() if ln.startswith("| ") and not ln.startswith("|---")]
+    return [[c.strip() for c in row.strip("|").split(" | ")] for row in rows[1:]]  # the header row left out
+
+
+def test_guide_lists_every_task_field():
+    import dataclasses
+
+    listed = {name for cells in _guide_table("## 2. The `Task`") for name in re.findall(r"`(\w+)", cells[0])}
+    assert listed == {f.name for f in dataclasses.fields(orso_warp.Task)}
+
+
+def test_guide_env_attributes_exist_with_their_shapes(reacher):
+    """Every env attribute the guide's table names is on a real env; those documented (N, ...) have N rows."""
+    n = 3
+    env = orso_warp.make_env("reacher2d", num_envs=n, device="cpu", reward="human")
+    env.step(torch.zeros(n, env.num_actions))
+    rows = _guide_table("## 3. What a task function may read and write")
+    assert len(rows) > 10
+    for cells in rows:
+        names, shapes = re.findall(r"`env\.([\w.]+)", cells[0]), re.findall(r"`\(([^`]*)\)`", cells[1])
+        assert names, cells
+        for i, name in enumerate(names):
+            value = env
+            for part in name.split("."):
+                value = getattr(value, part)  # AttributeError: the guide names what the env does not have
+            if isinstance(value, torch.Tensor) and i < len(shapes) and shapes[i].startswith("N"):
+                assert value.shape[0] == n and value.dim() == len([d for d in shapes[i].split(",") if d.strip()]), (name, shapes[i])
+    assert env.sim.body_id("fingertip") > 0 and env.sim.joint_qpos_adr("joint1") == 1
 
 
 def test_train_record_and_resume_from_other_folders(reacher, tmp_path, monkeypatch):
