@@ -25,92 +25,18 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from orso_warp.cuda_graphs import GraphedCall
+from orso_warp.env_kernels import (
+    NONFINITE_ACTIONS,
+    UNSTABLE,
+    apply_actions_kernel,
+    episode_ends_kernel,
+    episode_metrics_kernel,
+)
 from orso_warp.sim import BatchedSim, load_mjcf
 from orso_warp.task import RewardFn, Task, get_task
 
 MAX_STEP_GRAPHS = 16
 """Step graphs kept per env (one per reward-slot layout; ORSO's layouts change between selection steps)."""
-
-
-# The env's per-world bookkeeping as Warp kernels: one launch each instead of ~10 torch ops each
-# (every launch is a node of the step's CUDA graph). Counters: index into OrsoEnv._counts.
-UNSTABLE, NONFINITE_ACTIONS = 0, 1
-
-
-@wp.kernel
-def _apply_actions_kernel(
-    actions_in: wp.array2d(dtype=float),
-    action_scale: wp.array(dtype=float),
-    actions: wp.array2d(dtype=float),
-    ctrl: wp.array2d(dtype=float),
-    counts: wp.array(dtype=wp.int64),
-):
-    """Non-finite actions zeroed (the world counted once), clamped to [-1, 1], scaled into ctrl."""
-    i = wp.tid()
-    bad = bool(False)  # noqa: UP018  (Warp: a dynamic variable, as it is set inside the loop)
-    for j in range(actions.shape[1]):
-        a = actions_in[i, j]
-        if not wp.isfinite(a):
-            a = 0.0
-            bad = True
-        a = wp.clamp(a, -1.0, 1.0)
-        actions[i, j] = a
-        ctrl[i, j] = a * action_scale[j]
-    if bad:
-        wp.atomic_add(counts, NONFINITE_ACTIONS, wp.int64(1))
-
-
-@wp.kernel
-def _episode_ends_kernel(
-    task_terminated: wp.array(dtype=bool),
-    unstable: wp.array(dtype=bool),
-    max_length: wp.int64,
-    episode_length: wp.array(dtype=wp.int64),
-    counts: wp.array(dtype=wp.int64),
-    terminated: wp.array(dtype=bool),
-    time_outs: wp.array(dtype=bool),
-    dones: wp.array(dtype=bool),
-    last_terminated: wp.array(dtype=bool),
-):
-    """Termination vs time-out of this step; a diverged world does neither (it is reset and counted)."""
-    i = wp.tid()
-    u = unstable[i]
-    term = task_terminated[i] and not u
-    length = episode_length[i] + wp.int64(1)
-    episode_length[i] = length
-    out = length >= max_length and not term and not u
-    terminated[i] = term
-    last_terminated[i] = term
-    time_outs[i] = out
-    dones[i] = term or out or u
-    if u:
-        wp.atomic_add(counts, UNSTABLE, wp.int64(1))
-
-
-@wp.kernel
-def _episode_metrics_kernel(
-    metric_step: wp.array(dtype=float),
-    unstable: wp.array(dtype=bool),
-    dones: wp.array(dtype=bool),
-    episode_length: wp.array(dtype=wp.int64),
-    reduce_mean: bool,
-    reward: wp.array(dtype=float),
-    metric_sum: wp.array(dtype=float),
-    episode_metric: wp.array(dtype=float),
-    ended_length: wp.array(dtype=wp.int64),
-):
-    """Accumulate the task metric; report the episode metric and length of worlds that finished."""
-    i = wp.tid()
-    if unstable[i]:
-        reward[i] = 0.0  # a diverged world's reward is meaningless
-    total = metric_sum[i] + metric_step[i]
-    metric_sum[i] = total
-    metric = total
-    if reduce_mean:
-        metric = total / float(wp.max(episode_length[i], wp.int64(1)))
-    ended = dones[i] and not unstable[i]  # a diverged world did not finish an episode: not reported
-    episode_metric[i] = wp.where(ended, metric, wp.nan)
-    ended_length[i] = wp.where(dones[i], episode_length[i], wp.int64(0))
 
 
 @dataclass
@@ -267,7 +193,7 @@ class OrsoEnv(VecEnv):
     # -- the step, in two graphed parts around the physics graph --------------------------------
     def _apply_actions(self) -> None:
         """Clamp the policy's actions (non-finite ones zeroed and counted) and write them into ctrl."""
-        self.launch_kernel(_apply_actions_kernel, self._actions_in, self.action_scale, self.actions, self.sim.ctrl, self._counts)
+        self.launch_kernel(apply_actions_kernel, self._actions_in, self.action_scale, self.actions, self.sim.ctrl, self._counts)
 
     def _after_physics(self) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor], dict[str, torch.Tensor]]:
         """Termination, rewards, task metric and auto-reset of the new physics state; the next observations."""
@@ -279,13 +205,13 @@ class OrsoEnv(VecEnv):
         unstable = self.sim.unstable_worlds()
         task_terminated = self._world_vector(self.task.terminated(self), torch.bool, "terminated")
         terminated, time_outs, dones = (torch.empty(n, dtype=torch.bool, device=dev) for _ in range(3))
-        self.launch_kernel(_episode_ends_kernel, task_terminated, unstable, self.max_episode_length,
+        self.launch_kernel(episode_ends_kernel, task_terminated, unstable, self.max_episode_length,
                            self.episode_length_buf, self._counts, terminated, time_outs, dones, self.last_terminated)  # fmt: skip
 
         metric_step = torch.nan_to_num(self._world_vector(self.task.task_metric(self), torch.float32, "task_metric"), nan=0.0)
         reward_state = self._compute_rewards(metric_step, unstable)
         episode_length = torch.empty(n, dtype=torch.long, device=dev)
-        self.launch_kernel(_episode_metrics_kernel, metric_step, unstable, dones, self.episode_length_buf,
+        self.launch_kernel(episode_metrics_kernel, metric_step, unstable, dones, self.episode_length_buf,
                            self.task.metric_reduction == "mean", self.rew_buf, self.metric_sum, self.episode_metric,
                            episode_length)  # fmt: skip
         final_obs = self.task.observations(self) if self.cfg.return_final_obs else None
