@@ -126,16 +126,35 @@ def _has_cuda() -> bool:
     return wp.get_cuda_device_count() > 0
 
 
-def apply_preset(cfg: Train) -> Train:
-    """A CPU preset replaces only values still at their defaults, and says which and what it is for."""
+def flags_given(argv: list[str]) -> set[str]:
+    """The config fields named on the command line (``--budget 5``, ``--ppo.hidden-dims ...`` names ``ppo``,
+    ``--no-progress`` names ``progress``): a flag given with its default value is still the user's choice,
+    which a preset must not replace."""
+    keys = [a[2:].split("=")[0].replace("-", "_").split(".")[0] for a in argv if a.startswith("--")]
+    return set(keys) | {k.removeprefix("no_") for k in keys}
+
+
+def user_set(cmd: Train, given: set[str] | None) -> set[str]:
+    """The run's config fields the user chose: those named on the command line, else (``given`` None, a
+    call from Python) those not at their defaults."""
+    defaults = OrsoConfig()
+    names = {f.name for f in dataclasses.fields(OrsoConfig)}
+    if given is not None:
+        return names & given
+    return {n for n in names if getattr(cmd, n) != getattr(defaults, n)}
+
+
+def apply_preset(cfg: Train, given: set[str] | None = None) -> Train:
+    """A CPU preset replaces only values the user did not give (``given``: the flags on the command line;
+    None: those still at their defaults), and says which and what it is for."""
     name = cfg.preset
     if name == "gpu" or (name == "auto" and _has_cuda()):
         return cfg
     name = "cpu-smoke" if name == "auto" else name
-    defaults = OrsoConfig()
+    chosen = user_set(cfg, given)
     changed = {}
     for key, value in CPU_PRESETS[name].items():
-        if getattr(cfg, key) == getattr(defaults, key):
+        if key not in chosen:
             setattr(cfg, key, value)
             changed[key] = value
     if cfg.device is None:
@@ -148,7 +167,8 @@ def apply_preset(cfg: Train) -> Train:
     return cfg
 
 
-def run_train(cmd: Train) -> dict:
+def run_train(cmd: Train, given: set[str] | None = None) -> dict:
+    """``given``: the flags named on the command line (``flags_given``); None: those not at their defaults."""
     from orso_warp import distributed
     from orso_warp.orso import Orso
     from orso_warp.run_dir import json_safe
@@ -157,12 +177,10 @@ def run_train(cmd: Train) -> dict:
     distributed.init_from_env()  # under torchrun: join the other processes (a no-op otherwise)
     if not distributed.is_rank0():  # one copy of the INFO lines: rank 0's
         logging.getLogger("orso_warp").setLevel(logging.WARNING)
-    if cmd.resume:  # the flags given with it (those not at their defaults) are applied where safe, else refused
-        defaults = OrsoConfig()
-        run = Orso.resume(cmd.resume, **{f.name: getattr(cmd, f.name) for f in dataclasses.fields(OrsoConfig)
-                                         if getattr(cmd, f.name) != getattr(defaults, f.name)})
+    if cmd.resume:  # the flags given with it are applied where safe, else refused
+        run = Orso.resume(cmd.resume, **{name: getattr(cmd, name) for name in user_set(cmd, given)})
     else:
-        cmd = apply_preset(cmd)
+        cmd = apply_preset(cmd, given)
         fields = {f.name for f in dataclasses.fields(OrsoConfig)}
         cfg = OrsoConfig(**{k: getattr(cmd, k) for k in fields})
         run = Orso(cfg)
@@ -279,7 +297,10 @@ def main(argv: list[str] | None = None) -> None:
         description="ORSO on MuJoCo Warp. Add --debug before the command to see an error's full traceback.",
     )
     try:
-        {Train: run_train, Record: run_record, Export: run_export, Play: run_play, Generate: run_generate,
+        if isinstance(cmd, Train):
+            run_train(cmd, flags_given(argv))
+            return
+        {Record: run_record, Export: run_export, Play: run_play, Generate: run_generate,
          Curves: run_curves, Tasks: run_tasks}[type(cmd)](cmd)
     except KeyboardInterrupt:  # outside the training loop (which stops cleanly by itself): no traceback
         print("orso-warp: interrupted", file=sys.stderr)

@@ -363,7 +363,7 @@ def test_plot_shows_every_selection_step(tmp_path, monkeypatch):
 
 
 def test_cpu_presets_fill_defaults_only_and_say_what_they_are(capsys):
-    from orso_warp.cli import CPU_PRESETS, Train, apply_preset
+    from orso_warp.cli import CPU_PRESETS, Train, apply_preset, flags_given
 
     smoke = apply_preset(Train(task="cartpole", preset="cpu-smoke"))
     assert (smoke.num_envs, smoke.n_iters, smoke.budget, smoke.device) == (64, 20, 1.0, "cpu")
@@ -373,3 +373,9 @@ def test_cpu_presets_fill_defaults_only_and_say_what_they_are(capsys):
     assert "separate good from bad candidates" in capsys.readouterr().err
     gpu = apply_preset(Train(task="cartpole", preset="gpu"))
     assert gpu.num_envs == 4096 and gpu.device is None
+    # From the command line a flag given with its default value wins too (budget 5.0 is OrsoConfig's).
+    argv = ["--task", "cartpole", "--preset", "cpu-learn", "--budget", "5", "--no-progress"]
+    given = flags_given(argv)
+    assert {"task", "preset", "budget", "progress"} <= given
+    learn = apply_preset(Train(task="cartpole", preset="cpu-learn", budget=5.0, progress=False), given)
+    assert learn.budget == 5.0 and learn.n_iters == CPU_PRESETS["cpu-learn"]["n_iters"]
