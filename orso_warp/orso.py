@@ -388,9 +388,10 @@ class Orso:
         """state.pt, then the rsl-rl checkpoint of each live arm that learned since its last one (every
         file written atomically and checked: ``checkpoint.save``; rank 0 only)."""
         state = self.state_dict()  # every rank: it gathers their own parts
-        self.saved_steps = self.step_index
         if distributed.is_rank0():
             checkpoint.save(self.rd.state, state)
+        self.saved_steps = self.step_index  # only once state.pt holds it (a failed write keeps the last one)
+        if distributed.is_rank0():
             for k in sorted(self._unsaved_arms - set(self.arms.unused())):
                 checkpoint.save(arm_checkpoint(self.rd, k, self.arms.stats[k].name, self.round),
                                 self.arm_checkpoint(k))

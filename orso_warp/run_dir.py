@@ -172,6 +172,8 @@ class RunDir:
     def claim(self, command: str, new: bool) -> RunLock:
         """Hold the folder's lock for this process; a new run also needs a folder without a started run
         (one that never finished starting is cleared and started again), a resumed one a started run."""
+        if not new and not self.path.is_dir():  # checked first: taking the lock would create the folder
+            raise FileNotFoundError(f"no run to resume in {self.path} (no such folder)")
         lock = RunLock(self.lock_file).acquire(command)
         try:
             if new and self.exists():

@@ -17,6 +17,7 @@ from orso_warp.arms import PPOConfig
 from orso_warp.candidates import CandidateError
 from orso_warp.mcap_read import read_mcap, validate_mcap
 from orso_warp.orso import Orso, OrsoConfig
+from orso_warp.run_dir import RunFolderError
 
 FIXTURES = Path(__file__).parent / "fixtures"
 FAILING = FIXTURES / "failing_rewards"
@@ -273,8 +274,12 @@ def test_resume_after_kill_equals_uninterrupted(tmp_path, planted, bank):
 
 
 def test_resume_refuses_missing_and_existing(tmp_path):
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(FileNotFoundError, match="no run to resume in .*nothing \\(no such folder\\)"):
         Orso.resume(tmp_path / "nothing")
+    assert not (tmp_path / "nothing").exists()  # a mistyped folder is not made
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(RunFolderError, match="no run to resume in .*empty \\(config.json missing\\)"):
+        Orso.resume(tmp_path / "empty")
     cfg = small_cfg(tmp_path, "once", baseline="human", n_iters=1)
     Orso(cfg).run()
     with pytest.raises(FileExistsError):

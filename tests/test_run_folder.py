@@ -323,7 +323,8 @@ def test_disk_full_names_the_file_keeps_the_last_checkpoint(tmp_path, two_reward
     def full_disk(self: Path, data) -> int:
         if self.name == "state.pt.tmp":
             writes["n"] += 1
-            if writes["n"] == 4:  # start-up, steps 0 and 1 written; step 2's: half, then the disk is full
+            if writes["n"] == 3:  # (the start-up's was written before the patch) steps 0 and 1 written; step
+                # 2's: half, then the disk is full
                 real(self, bytes(data)[: len(data) // 2])
                 raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         return real(self, data)

@@ -239,6 +239,9 @@ def _child_env(home: Path) -> dict[str, str]:
         "PATH": "/usr/bin:/bin",
         "HOME": str(home),
         "TMPDIR": str(home),
+        # integrity.py imports torch._dynamo, whose import makes torch's compile cache folder (default:
+        # TMPDIR/torchinductor_<user>): pointed at the run folder itself, which exists, it adds nothing there.
+        "TORCHINDUCTOR_CACHE_DIR": str(home),
         "LANG": "C.UTF-8",
         "OMP_NUM_THREADS": "1",
         "MKL_NUM_THREADS": "1",
