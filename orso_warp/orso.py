@@ -175,12 +175,10 @@ class Orso:
     def run(self, stop: StopSignals | None = None) -> dict:
         """Train until the budget is spent (then ``finish``) or the time limit. With ``stop`` (the CLI's),
         SIGINT/SIGTERM end the run cleanly too; without, they act as they would anyway."""
+        stop = stop or StopSignals(enabled=False)
+        stop.at_once = self._stop_at_once
         try:
-            return self._run(stop or StopSignals(enabled=False))
-        except KeyboardInterrupt:  # a second signal: stop at once (the last checkpoint is whole)
-            if stop is None:
-                raise
-            return self.stopped(stop.signal or "SIGINT")
+            return self._run(stop)
         finally:
             if self._lock is not None:
                 self._lock.release()
@@ -230,6 +228,15 @@ class Orso:
         message = f"stopped by {signal_name}: {self.rd.resume_hint(self.saved_steps)}"
         return {"stopped": signal_name, "message": message, "selection_steps": self.saved_steps,
                 "env_steps": self.total_env_steps, "budget_env_steps": self.budget_env_steps}
+
+    def _stop_at_once(self, signal_name: str) -> str:
+        """A second signal, right before the process ends: the folder given back, the line to print. The
+        write it cut short leaves only a temporary file (the files it replaces are whole): removed."""
+        if distributed.is_rank0():
+            for tmp in self.rd.path.rglob("*.tmp"):
+                tmp.unlink(missing_ok=True)
+        self._release()
+        return self.stopped(signal_name)["message"]
 
     def selection_step(self) -> dict:
         """Allocate slots, run N PPO iterations of every arm that has some, update the selector."""

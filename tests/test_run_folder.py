@@ -294,12 +294,18 @@ def test_double_sigint_stops_at_once_and_resume_goes_on(tmp_path, two_rewards):
     proc = start_cli(cli_args(rd, two_rewards, n_iters=400))
     wait_for(lambda: history_rows(rd) >= 2, proc)
     proc.send_signal(signal.SIGINT)
-    time.sleep(0.01)
+    # The second once the first was seen (run.log has its warning): mid-step, so it stops at once.
+    wait_for(lambda: "send it again to stop at once" in (rd / "run.log").read_text(), proc, timeout=30)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=300)
-    assert proc.returncode == 128 + signal.SIGINT and "Traceback" not in err
-    assert "orso-warp: stopped by SIGINT: the checkpoint after selection step" in err.strip().splitlines()[-1]
+    assert proc.returncode == 128 + signal.SIGINT and "Traceback" not in err and "Exception ignored" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("orso-warp: stopped by SIGINT: the checkpoint after selection step"), err
+    assert last.endswith(f"is kept; resume with: orso-warp train --resume {rd}")
+    assert err.count("orso-warp: stopped by") == 1
+    assert not list(rd.rglob("*.tmp")) and (rd / "lock").read_text() == ""  # cleaned up, folder given back
     saved = checkpoint.load(rd / "state.pt")["step_index"]
+    assert f"selection step {saved - 1} is kept" in last  # the line names the checkpoint on disk
     run = Orso.resume(rd, budget=(saved + 1) / 400)  # one more step, then the end
     assert run.run()["selection_steps"] == saved + 1
 
