@@ -136,25 +136,40 @@ def validation_args(cfg: OrsoConfig, rd: RunDir) -> dict:
             "device": cfg.device, "batch_sizes": validation_batch_sizes(cfg.num_envs, cfg.mode, cfg.num_blocks)}
 
 
-def load_first_set(cfg: OrsoConfig, task: Task, rd: RunDir, resuming: bool) -> list[RewardCandidate]:
-    """Round 0: read the candidate set, validate every candidate by rejection sampling, keep the valid
-    ones (a new run copies them and every rejection's reason into the run folder)."""
+def first_set_codes(cfg: OrsoConfig, task: Task) -> dict[str, str]:
+    """A new run's round-0 candidates, name -> code (a missing or empty folder raises: read before the
+    run folder is claimed, so that such a mistake leaves no folder behind)."""
+    if cfg.baseline == "human":
+        return {"human": task.human_reward.read_text()}
+    if cfg.baseline == "metric":
+        return {"task_metric": metric_candidate_code(task)}
+    folder = first_set_folder(cfg, task)
+    return {p.stem: p.read_text() for p in candidate_files(folder)}
+
+
+def first_set_folder(cfg: OrsoConfig, task: Task) -> Path:
+    folder = Path(cfg.candidates) if cfg.candidates else task.candidates_dir
+    if folder is None:
+        raise CandidateError(f"task {task.name!r} ships no candidate set; pass --candidates DIR")
+    return folder
+
+
+def load_first_set(cfg: OrsoConfig, task: Task, rd: RunDir, resuming: bool,
+                   codes: dict[str, str] | None = None) -> list[RewardCandidate]:
+    """Round 0: read the candidate set (``codes``: a new run's, read already), validate every candidate
+    by rejection sampling, keep the valid ones (a new run copies them and every rejection's reason into
+    the run folder)."""
     if resuming:  # the run's own copies: the same code as when it started
         files = candidate_files(rd.candidates)
         order = json.loads((rd.candidates / "validation.json").read_text())["valid"]
         codes = {p.stem: p.read_text() for p in files}
         codes = {name: codes[name] for name in order}
-    elif cfg.baseline == "human":
-        codes = {"human": task.human_reward.read_text()}
-    elif cfg.baseline == "metric":
-        codes = {"task_metric": metric_candidate_code(task)}
     else:
-        folder = Path(cfg.candidates) if cfg.candidates else task.candidates_dir
-        if folder is None:
-            raise CandidateError(f"task {task.name!r} ships no candidate set; pass --candidates DIR")
-        codes = {p.stem: p.read_text() for p in candidate_files(folder)}
-        if (folder / "candidates.json").is_file():  # generator manifest: params for rounds
-            shutil.copyfile(folder / "candidates.json", rd.candidates / "candidates.json")
+        codes = codes if codes is not None else first_set_codes(cfg, task)
+        if cfg.baseline not in ("human", "metric"):
+            manifest = first_set_folder(cfg, task) / "candidates.json"
+            if manifest.is_file():  # generator manifest: params for rounds
+                shutil.copyfile(manifest, rd.candidates / "candidates.json")
     report = validate_candidates(codes, task, **validation_args(cfg, rd))
     if not resuming:
         for name, code in codes.items():

@@ -98,7 +98,7 @@ def export_metadata(task: Task, task_source: str, mjm, rd: RunDir, choice: ArmCh
 
     scale = torch.as_tensor(task.action_scale, dtype=torch.float32).expand(mjm.nu)
     prov, prov_source = trained_provenance(rd)
-    summary = json.loads(rd.summary.read_text()) if rd.summary.is_file() else {}
+    summary = rd.read_json(rd.summary) if rd.summary.is_file() else {}
     groups = ppo.rsl_rl_cfg()["obs_groups"]["actor"]
     return {
         "format_version": FORMAT_VERSION,
@@ -132,7 +132,7 @@ def export_run(run_dir: str | Path, arm: str | int = "best", fmt: Literal["onnx"
         raise ValueError(f"format must be onnx, torchscript or both, got {fmt!r}")
     rd = RunDir(run_dir)
     choice = resolve_arm(rd, arm, round_index)
-    cfg = run_config(rd.path, json.loads(rd.config.read_text()))  # "task": the run's copy of a task file
+    cfg = run_config(rd.path, rd.read_config())  # "task": the run's copy of a task file
     task = get_task(cfg["task"])
     ppo_dict = cfg.get("ppo", {})
     ppo = PPOConfig(**{**ppo_dict, "hidden_dims": tuple(ppo_dict.get("hidden_dims", PPOConfig().hidden_dims))})

@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from orso_warp import checkpoint, distributed, sandbox
-from orso_warp.arm_set import ArmSet, load_first_set, load_round, shared_set
+from orso_warp.arm_set import ArmSet, first_set_codes, load_first_set, load_round, shared_set
 from orso_warp.arms import ArmBank, StockArmBank
 from orso_warp.candidates import RewardCandidate, check_integrity
 from orso_warp.collector import RolloutCollector
@@ -72,13 +72,18 @@ class Orso:
                 ChatClient(cfg.llm)
             except LLMError as e:
                 raise ValueError(f"--generator llm: {e}") from None
+        # A new run's candidates are read now (rank 0's files): a missing or empty folder leaves no run folder.
+        self._first_codes = None if resuming else distributed.from_rank0(lambda: first_set_codes(cfg, self.task))
         if run_dir is None:
             stamp = time.strftime("%Y%m%d-%H%M%S")
             name = cfg.baseline if cfg.baseline != "none" else f"{cfg.selector}-{cfg.mode}"
             run_dir = RunDir(Path(cfg.run_dir or f"runs/{self.task.name}-{name}-{stamp}"))
         self.rd = run_dir
-        if lock is None and distributed.is_rank0():  # the folder is rank 0's alone
-            lock = run_dir.claim("resume" if resuming else "train", new=not resuming)
+        if lock is None:  # the folder is rank 0's alone; a refusal (busy, a run there) ends every rank
+            held: list[RunLock] = []
+            distributed.from_rank0(lambda: held.append(run_dir.claim("resume" if resuming else "train",
+                                                                     new=not resuming)))
+            lock = held[0] if held else None
         self._lock = lock
         self._log_handler: logging.Handler | None = None
         try:
@@ -96,7 +101,7 @@ class Orso:
             distributed.from_rank0(self._write_config)
         torch.manual_seed(cfg.seed)
         self.rounds = Rounds(start_round)
-        cands = shared_set(lambda: load_first_set(cfg, self.task, self.rd, resuming) if start_round == 0
+        cands = shared_set(lambda: load_first_set(cfg, self.task, self.rd, resuming, self._first_codes) if start_round == 0
                            else load_round(self.rd, start_round))
         self.K = len(cands)
         self.env = OrsoEnv(self.task, EnvConfig(num_envs=cfg.num_envs, device=distributed.local_device(cfg.device),

@@ -159,7 +159,7 @@ def record_checkpoint(rd: RunDir, best: dict, episodes: int, device: str | None 
 def _record_from_checkpoint(rd: RunDir, arm: int, round_index: int, cand, ckpt_path: Path, episodes: int,
                             device: str | None, seed: int, overwrite: bool = True) -> list[Path]:
     """Rebuild an arm's policy from its checkpoint and write its episodes (the run's config gives task and PPO)."""
-    cfg = json.loads(rd.config.read_text())
+    cfg = rd.read_config()
     task = get_task(run_config(rd.path, cfg)["task"])  # the run's copy of a task file
     policy = _policy_from_checkpoint(task, cfg, ckpt_path, device)
     meta = _episode_meta(task.name, arm, round_index, cand, json.dumps(cfg))
@@ -204,7 +204,7 @@ def resolve_arm(rd: RunDir, arm: str | int = "best", round_index: int | None = N
     copy under ``best/`` when the run kept one); an index is an arm of set ``round_index`` (default: the last)."""
     if not rd.exists():
         raise FileNotFoundError(f"{rd.path} is not a run folder ({rd.started.name} missing)")
-    summary = json.loads(rd.summary.read_text()) if rd.summary.is_file() else None
+    summary = rd.read_json(rd.summary) if rd.summary.is_file() else None
     best_ck = None
     if arm == "best":
         if summary is None:

@@ -214,13 +214,18 @@ class RunDir:
         """config.json as a dict (its schema is checked by ``OrsoConfig.from_dict``)."""
         if not self.config.is_file():
             raise RunFolderError(self._not_started())
+        return self.read_json(self.config)
+
+    @staticmethod
+    def read_json(path: Path) -> dict:
+        """A JSON object file of the folder (config.json, summary.json, ...); damage is named."""
         try:
-            d = json.loads(self.config.read_text())
+            d = json.loads(Path(path).read_text())
         except json.JSONDecodeError as e:
-            raise RunFolderError(f"{self.config} is not valid JSON (line {e.lineno}: {e.msg}): repair or restore "
+            raise RunFolderError(f"{path} is not valid JSON (line {e.lineno}: {e.msg}): repair or restore "
                                  "it") from None
         if not isinstance(d, dict):
-            raise RunFolderError(f"{self.config} does not hold a JSON object: repair or restore it")
+            raise RunFolderError(f"{path} does not hold a JSON object: repair or restore it")
         return d
 
     def read_history(self) -> list[dict]:

@@ -210,11 +210,14 @@ def test_record_an_arm_with_state_damaged_and_a_damaged_arm(copy):
 def test_inputs_are_checked_before_the_folder_is_touched(tmp_path, two_rewards):
     for kw, text in [({"selector": "thompson"}, "unknown selector"),
                      ({"selector_args": {"no_such": 1.0}}, "unknown constants"),
-                     ({"task": str(tmp_path / "bad_task.py")}, "bad_task.py failed to import: RuntimeError: oops")]:
+                     ({"task": str(tmp_path / "bad_task.py")}, "bad_task.py failed to import: RuntimeError: oops"),
+                     ({"candidates": str(tmp_path / "no_such")}, "candidate folder not found: .*no_such"),
+                     ({"candidates": str(tmp_path / "empty")}, "no reward candidates \\(\\*.py\\) in .*empty")]:
         (tmp_path / "bad_task.py").write_text("raise RuntimeError('oops')\n")
+        (tmp_path / "empty").mkdir(exist_ok=True)
         rd = tmp_path / f"r{len(text)}"
         with pytest.raises(ValueError, match=text):
-            Orso(tiny_cfg(rd, two_rewards, **kw))
+            Orso(tiny_cfg(rd, **{"candidates": two_rewards} | kw))
         assert not rd.exists()
 
 
