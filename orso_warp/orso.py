@@ -16,7 +16,8 @@ of its own episodes, never its reward (``utility.py``), the selector learns it, 
 - ``arms.py`` / ``batched_bank.py``  the K PPO learners; ``selectors.py`` the bandits
 
 Checkpointing is the composition of the parts' ``state_dict``s (``state_dict`` / ``load_state_dict``),
-written checked (``checkpoint.py``) into a run folder one process holds at a time (``run_dir.py``).
+written checked (``checkpoint.py``) into a run folder one process holds at a time (``run_dir.py``);
+``resume.py`` reads a run back.
 Under torchrun one run spans several processes (``distributed.py``): every rank simulates its own
 worlds and holds every arm; rank 0 alone holds, reads and writes the run folder.
 """
@@ -37,9 +38,10 @@ from orso_warp.arm_set import ArmSet, first_set_codes, load_first_set, load_roun
 from orso_warp.arms import ArmBank, StockArmBank
 from orso_warp.candidates import RewardCandidate, check_integrity
 from orso_warp.collector import RolloutCollector
-from orso_warp.config import OrsoConfig, resumed_config, unsafe_changes
+from orso_warp.config import OrsoConfig
 from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
 from orso_warp.provenance import provenance
+from orso_warp.resume import does_not_fit, read_for_resume
 from orso_warp.rounds import Rounds, arm_checkpoint
 from orso_warp.run_dir import RunDir, RunLock, atomic_write_json, json_safe
 from orso_warp.run_logger import RunLogger, attach_run_log, human_normalised, logged_failure
@@ -47,7 +49,7 @@ from orso_warp.selectors import Selector, make_selector, weighted_step_utility
 from orso_warp.slots import SlotAllocator
 from orso_warp.stop import StopSignals
 from orso_warp.task import get_task
-from orso_warp.task_copy import copy_task, run_config
+from orso_warp.task_copy import copy_task
 from orso_warp.utility import MetricWindow
 
 log = logging.getLogger(__name__)
@@ -79,10 +81,9 @@ class Orso:
             name = cfg.baseline if cfg.baseline != "none" else f"{cfg.selector}-{cfg.mode}"
             run_dir = RunDir(Path(cfg.run_dir or f"runs/{self.task.name}-{name}-{stamp}"))
         self.rd = run_dir
-        if lock is None:  # the folder is rank 0's alone; a refusal (busy, a run there) ends every rank
-            held: list[RunLock] = []
-            distributed.from_rank0(lambda: held.append(run_dir.claim("resume" if resuming else "train",
-                                                                     new=not resuming)))
+        if not resuming:  # (``resume`` claimed the folder to read it: ``lock``, None on ranks other than 0)
+            held: list[RunLock] = []  # the folder is rank 0's alone; a refusal (busy, a run there) ends every rank
+            distributed.from_rank0(lambda: held.append(run_dir.claim("train", new=True)))
             lock = held[0] if held else None
         self._lock = lock
         self._log_handler: logging.Handler | None = None
@@ -420,20 +421,7 @@ class Orso:
         ``overrides``: config fields to change, applied where safe (``config.RESUME_SAFE``), else refused."""
         rd = RunDir(run_dir)
         distributed.init_from_env()
-        held: list[RunLock] = []
-
-        def read() -> tuple[OrsoConfig, dict]:  # rank 0's: it holds the folder
-            lock = rd.claim("resume", new=False)
-            try:
-                cfg, state = _resumed_config_and_state(rd, overrides)
-            except BaseException:
-                lock.release()
-                raise
-            held.append(lock)
-            return cfg, state
-
-        cfg, state = distributed.from_rank0(read)  # every rank gets rank 0's reading (or its error)
-        lock = held[0] if held else None
+        cfg, state, lock = read_for_resume(rd, overrides)  # rank 0 holds the folder from here on
         try:
             distributed.require_world_size(state.get("world_size", 1), run_dir)
             # The current candidate set is re-read from its round's folder (round 0: candidates/).
@@ -446,11 +434,7 @@ class Orso:
             run.load_state_dict(state)
         except (RuntimeError, KeyError, ValueError) as e:  # e.g. a tensor of another size than this run's
             run._release()
-            if isinstance(e, checkpoint.CheckpointError):
-                raise
-            reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-            raise checkpoint.CheckpointError(f"{rd.state} does not fit this run ({type(e).__name__}: {reason}): "
-                                             f"{checkpoint.RESTORE}") from e
+            raise does_not_fit(rd, e) from e
         return run
 
     # -- the end ------------------------------------------------------------------------------------
@@ -518,25 +502,6 @@ class Orso:
             logging.getLogger("orso_warp").removeHandler(self._log_handler)
             self._log_handler.close()
             self._log_handler = None
-
-
-def _resumed_config_and_state(rd: RunDir, overrides: dict) -> tuple[OrsoConfig, dict]:
-    """The run's config with the flags given to ``--resume`` applied where safe, and its checked last
-    checkpoint; refused (by name) when config.json was changed in a way the checkpoint cannot follow."""
-    saved = rd.read_config()
-    stored = OrsoConfig.from_dict(run_config(rd.path, saved), rd.config)
-    cfg = resumed_config(stored, overrides)
-    state = checkpoint.load(rd.state)
-    # The task is config.json's to say (a task file's run copy, task_copy.py), not the checkpoint's.
-    changed = unsafe_changes(OrsoConfig.from_dict(state["config"] | {"task": cfg.task}, rd.state), cfg)
-    if changed:
-        key, (old, new) = next(iter(changed.items()))
-        raise checkpoint.CheckpointError(
-            f"{rd.config}: {key} is {new!r} but {rd.state} was written with {old!r}; a run cannot change "
-            f"its {key}: restore config.json or start a new run")
-    if cfg != stored:  # the next resume keeps what this one changed
-        atomic_write_json(rd.config, cfg.to_dict() | {k: saved[k] for k in ("task", "task_copy") if k in saved})
-    return cfg, state
 
 
 __all__ = ["Orso", "OrsoConfig", "human_normalised"]
