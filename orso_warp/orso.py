@@ -16,7 +16,8 @@ of its own episodes, never its reward (``utility.py``), the selector learns it, 
 - ``arms.py`` / ``batched_bank.py``  the K PPO learners; ``selectors.py`` the bandits
 
 Checkpointing is the composition of the parts' ``state_dict``s (``state_dict`` / ``load_state_dict``),
-written checked (``checkpoint.py``) into a run folder one process holds at a time (``run_dir.py``).
+written checked (``checkpoint.py``) into a run folder one process holds at a time (``run_dir.py``);
+``resume.py`` reads a run back.
 Under torchrun one run spans several processes (``distributed.py``): every rank simulates its own
 worlds and holds every arm; rank 0 alone holds, reads and writes the run folder.
 """
@@ -33,13 +34,14 @@ import numpy as np
 import torch
 
 from orso_warp import checkpoint, distributed, sandbox
-from orso_warp.arm_set import ArmSet, load_first_set, load_round, shared_set
+from orso_warp.arm_set import ArmSet, first_set_codes, load_first_set, load_round, shared_set
 from orso_warp.arms import ArmBank, StockArmBank
 from orso_warp.candidates import RewardCandidate, check_integrity
 from orso_warp.collector import RolloutCollector
-from orso_warp.config import OrsoConfig, resumed_config, unsafe_changes
+from orso_warp.config import OrsoConfig
 from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
 from orso_warp.provenance import provenance
+from orso_warp.resume import does_not_fit, read_for_resume
 from orso_warp.rounds import Rounds, arm_checkpoint
 from orso_warp.run_dir import RunDir, RunLock, atomic_write_json, json_safe
 from orso_warp.run_logger import RunLogger, attach_run_log, human_normalised, logged_failure
@@ -47,7 +49,7 @@ from orso_warp.selectors import Selector, make_selector, weighted_step_utility
 from orso_warp.slots import SlotAllocator
 from orso_warp.stop import StopSignals
 from orso_warp.task import get_task
-from orso_warp.task_copy import copy_task, run_config
+from orso_warp.task_copy import copy_task
 from orso_warp.utility import MetricWindow
 
 log = logging.getLogger(__name__)
@@ -72,13 +74,17 @@ class Orso:
                 ChatClient(cfg.llm)
             except LLMError as e:
                 raise ValueError(f"--generator llm: {e}") from None
+        # A new run's candidates are read now (rank 0's files): a missing or empty folder leaves no run folder.
+        self._first_codes = None if resuming else distributed.from_rank0(lambda: first_set_codes(cfg, self.task))
         if run_dir is None:
             stamp = time.strftime("%Y%m%d-%H%M%S")
             name = cfg.baseline if cfg.baseline != "none" else f"{cfg.selector}-{cfg.mode}"
             run_dir = RunDir(Path(cfg.run_dir or f"runs/{self.task.name}-{name}-{stamp}"))
         self.rd = run_dir
-        if lock is None and distributed.is_rank0():  # the folder is rank 0's alone
-            lock = run_dir.claim("resume" if resuming else "train", new=not resuming)
+        if not resuming:  # (``resume`` claimed the folder to read it: ``lock``, None on ranks other than 0)
+            held: list[RunLock] = []  # the folder is rank 0's alone; a refusal (busy, a run there) ends every rank
+            distributed.from_rank0(lambda: held.append(run_dir.claim("train", new=True)))
+            lock = held[0] if held else None
         self._lock = lock
         self._log_handler: logging.Handler | None = None
         try:
@@ -96,7 +102,7 @@ class Orso:
             distributed.from_rank0(self._write_config)
         torch.manual_seed(cfg.seed)
         self.rounds = Rounds(start_round)
-        cands = shared_set(lambda: load_first_set(cfg, self.task, self.rd, resuming) if start_round == 0
+        cands = shared_set(lambda: load_first_set(cfg, self.task, self.rd, resuming, self._first_codes) if start_round == 0
                            else load_round(self.rd, start_round))
         self.K = len(cands)
         self.env = OrsoEnv(self.task, EnvConfig(num_envs=cfg.num_envs, device=distributed.local_device(cfg.device),
@@ -175,12 +181,10 @@ class Orso:
     def run(self, stop: StopSignals | None = None) -> dict:
         """Train until the budget is spent (then ``finish``) or the time limit. With ``stop`` (the CLI's),
         SIGINT/SIGTERM end the run cleanly too; without, they act as they would anyway."""
+        stop = stop or StopSignals(enabled=False)
+        stop.at_once = self._stop_at_once
         try:
-            return self._run(stop or StopSignals(enabled=False))
-        except KeyboardInterrupt:  # a second signal: stop at once (the last checkpoint is whole)
-            if stop is None:
-                raise
-            return self.stopped(stop.signal or "SIGINT")
+            return self._run(stop)
         finally:
             if self._lock is not None:
                 self._lock.release()
@@ -230,6 +234,15 @@ class Orso:
         message = f"stopped by {signal_name}: {self.rd.resume_hint(self.saved_steps)}"
         return {"stopped": signal_name, "message": message, "selection_steps": self.saved_steps,
                 "env_steps": self.total_env_steps, "budget_env_steps": self.budget_env_steps}
+
+    def _stop_at_once(self, signal_name: str) -> str:
+        """A second signal, right before the process ends: the folder given back, the line to print. The
+        write it cut short leaves only a temporary file (the files it replaces are whole): removed."""
+        if distributed.is_rank0():
+            for tmp in self.rd.path.rglob("*.tmp"):
+                tmp.unlink(missing_ok=True)
+        self._release()
+        return self.stopped(signal_name)["message"]
 
     def selection_step(self) -> dict:
         """Allocate slots, run N PPO iterations of every arm that has some, update the selector."""
@@ -388,9 +401,10 @@ class Orso:
         """state.pt, then the rsl-rl checkpoint of each live arm that learned since its last one (every
         file written atomically and checked: ``checkpoint.save``; rank 0 only)."""
         state = self.state_dict()  # every rank: it gathers their own parts
-        self.saved_steps = self.step_index
         if distributed.is_rank0():
             checkpoint.save(self.rd.state, state)
+        self.saved_steps = self.step_index  # only once state.pt holds it (a failed write keeps the last one)
+        if distributed.is_rank0():
             for k in sorted(self._unsaved_arms - set(self.arms.unused())):
                 checkpoint.save(arm_checkpoint(self.rd, k, self.arms.stats[k].name, self.round),
                                 self.arm_checkpoint(k))
@@ -407,20 +421,7 @@ class Orso:
         ``overrides``: config fields to change, applied where safe (``config.RESUME_SAFE``), else refused."""
         rd = RunDir(run_dir)
         distributed.init_from_env()
-        held: list[RunLock] = []
-
-        def read() -> tuple[OrsoConfig, dict]:  # rank 0's: it holds the folder
-            lock = rd.claim("resume", new=False)
-            try:
-                cfg, state = _resumed_config_and_state(rd, overrides)
-            except BaseException:
-                lock.release()
-                raise
-            held.append(lock)
-            return cfg, state
-
-        cfg, state = distributed.from_rank0(read)  # every rank gets rank 0's reading (or its error)
-        lock = held[0] if held else None
+        cfg, state, lock = read_for_resume(rd, overrides)  # rank 0 holds the folder from here on
         try:
             distributed.require_world_size(state.get("world_size", 1), run_dir)
             # The current candidate set is re-read from its round's folder (round 0: candidates/).
@@ -433,11 +434,7 @@ class Orso:
             run.load_state_dict(state)
         except (RuntimeError, KeyError, ValueError) as e:  # e.g. a tensor of another size than this run's
             run._release()
-            if isinstance(e, checkpoint.CheckpointError):
-                raise
-            reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-            raise checkpoint.CheckpointError(f"{rd.state} does not fit this run ({type(e).__name__}: {reason}): "
-                                             f"{checkpoint.RESTORE}") from e
+            raise does_not_fit(rd, e) from e
         return run
 
     # -- the end ------------------------------------------------------------------------------------
@@ -505,25 +502,6 @@ class Orso:
             logging.getLogger("orso_warp").removeHandler(self._log_handler)
             self._log_handler.close()
             self._log_handler = None
-
-
-def _resumed_config_and_state(rd: RunDir, overrides: dict) -> tuple[OrsoConfig, dict]:
-    """The run's config with the flags given to ``--resume`` applied where safe, and its checked last
-    checkpoint; refused (by name) when config.json was changed in a way the checkpoint cannot follow."""
-    saved = rd.read_config()
-    stored = OrsoConfig.from_dict(run_config(rd.path, saved), rd.config)
-    cfg = resumed_config(stored, overrides)
-    state = checkpoint.load(rd.state)
-    # The task is config.json's to say (a task file's run copy, task_copy.py), not the checkpoint's.
-    changed = unsafe_changes(OrsoConfig.from_dict(state["config"] | {"task": cfg.task}, rd.state), cfg)
-    if changed:
-        key, (old, new) = next(iter(changed.items()))
-        raise checkpoint.CheckpointError(
-            f"{rd.config}: {key} is {new!r} but {rd.state} was written with {old!r}; a run cannot change "
-            f"its {key}: restore config.json or start a new run")
-    if cfg != stored:  # the next resume keeps what this one changed
-        atomic_write_json(rd.config, cfg.to_dict() | {k: saved[k] for k in ("task", "task_copy") if k in saved})
-    return cfg, state
 
 
 __all__ = ["Orso", "OrsoConfig", "human_normalised"]

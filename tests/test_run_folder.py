@@ -210,11 +210,14 @@ def test_record_an_arm_with_state_damaged_and_a_damaged_arm(copy):
 def test_inputs_are_checked_before_the_folder_is_touched(tmp_path, two_rewards):
     for kw, text in [({"selector": "thompson"}, "unknown selector"),
                      ({"selector_args": {"no_such": 1.0}}, "unknown constants"),
-                     ({"task": str(tmp_path / "bad_task.py")}, "bad_task.py failed to import: RuntimeError: oops")]:
+                     ({"task": str(tmp_path / "bad_task.py")}, "bad_task.py failed to import: RuntimeError: oops"),
+                     ({"candidates": str(tmp_path / "no_such")}, "candidate folder not found: .*no_such"),
+                     ({"candidates": str(tmp_path / "empty")}, "no reward candidates \\(\\*.py\\) in .*empty")]:
         (tmp_path / "bad_task.py").write_text("raise RuntimeError('oops')\n")
+        (tmp_path / "empty").mkdir(exist_ok=True)
         rd = tmp_path / f"r{len(text)}"
         with pytest.raises(ValueError, match=text):
-            Orso(tiny_cfg(rd, two_rewards, **kw))
+            Orso(tiny_cfg(rd, **{"candidates": two_rewards} | kw))
         assert not rd.exists()
 
 
@@ -294,12 +297,18 @@ def test_double_sigint_stops_at_once_and_resume_goes_on(tmp_path, two_rewards):
     proc = start_cli(cli_args(rd, two_rewards, n_iters=400))
     wait_for(lambda: history_rows(rd) >= 2, proc)
     proc.send_signal(signal.SIGINT)
-    time.sleep(0.01)
+    # The second once the first was seen (run.log has its warning): mid-step, so it stops at once.
+    wait_for(lambda: "send it again to stop at once" in (rd / "run.log").read_text(), proc, timeout=30)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=300)
-    assert proc.returncode == 128 + signal.SIGINT and "Traceback" not in err
-    assert "orso-warp: stopped by SIGINT: the checkpoint after selection step" in err.strip().splitlines()[-1]
+    assert proc.returncode == 128 + signal.SIGINT and "Traceback" not in err and "Exception ignored" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("orso-warp: stopped by SIGINT: the checkpoint after selection step"), err
+    assert last.endswith(f"is kept; resume with: orso-warp train --resume {rd}")
+    assert err.count("orso-warp: stopped by") == 1
+    assert not list(rd.rglob("*.tmp")) and (rd / "lock").read_text() == ""  # cleaned up, folder given back
     saved = checkpoint.load(rd / "state.pt")["step_index"]
+    assert f"selection step {saved - 1} is kept" in last  # the line names the checkpoint on disk
     run = Orso.resume(rd, budget=(saved + 1) / 400)  # one more step, then the end
     assert run.run()["selection_steps"] == saved + 1
 
@@ -323,7 +332,8 @@ def test_disk_full_names_the_file_keeps_the_last_checkpoint(tmp_path, two_reward
     def full_disk(self: Path, data) -> int:
         if self.name == "state.pt.tmp":
             writes["n"] += 1
-            if writes["n"] == 4:  # start-up, steps 0 and 1 written; step 2's: half, then the disk is full
+            if writes["n"] == 3:  # (the start-up's was written before the patch) steps 0 and 1 written; step
+                # 2's: half, then the disk is full
                 real(self, bytes(data)[: len(data) // 2])
                 raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         return real(self, data)
