@@ -27,10 +27,11 @@ CPU_PRESETS: dict[str, dict[str, float | int]] = {
     # A smoke test: every part of a run (validation, selection, evaluation, recording) in a few minutes on
     # two cores. Each candidate gets a few PPO iterations: nothing learns and the pick is noise.
     "cpu-smoke": {"num_envs": 64, "n_iters": 20, "budget": 1.0, "validation_envs": 8, "validation_steps": 20},
-    # Enough training to tell good candidates from bad ones on two cores: cartpole's shipped set in about
-    # 10 minutes, a good candidate picked by the final evaluation; D3RB's pulls over its 50 selection steps
-    # are still a round robin (docs/benchmarks.md).
-    "cpu-learn": {"num_envs": 64, "n_iters": 100, "budget": 2.0, "iters_per_step": 4, "validation_envs": 8,
+    # Enough training to tell good candidates from bad ones on two cores: cartpole's shipped set in under
+    # 5 minutes, 65% of D3RB's pulls on its three good candidates and one of them picked. A budget of 8:
+    # with 2, D3RB's test that doubles a lagging arm's d never fires in 50 steps and its pulls stay a round
+    # robin (docs/benchmarks.md has both).
+    "cpu-learn": {"num_envs": 64, "n_iters": 100, "budget": 8.0, "iters_per_step": 4, "validation_envs": 8,
                   "validation_steps": 20},
 }
 """Presets for machines without CUDA; each replaces only the values still at their defaults."""
@@ -46,7 +47,7 @@ class Train(OrsoConfig):
     preset: Literal["auto", "gpu", "cpu-smoke", "cpu-learn"] = "auto"
     """auto: cpu-smoke when no CUDA device is found. cpu-smoke: a smoke test of the whole run in minutes (too
     short for anything to learn); cpu-learn: enough to separate good from bad candidates on two cores (cartpole:
-    about 10 min). Flags you pass still win."""
+    about 5 min). Flags you pass still win."""
 
 
 @dataclass
@@ -160,8 +161,8 @@ def apply_preset(cfg: Train, given: set[str] | None = None) -> Train:
     if cfg.device is None:
         cfg.device = "cpu"
     why = ("a SMOKE TEST: too little training for any candidate to learn, so the pick is noise; "
-           "--preset cpu-learn separates candidates (about 10 min on 2 cores)") if name == "cpu-smoke" else \
-        "enough training to separate good from bad candidates (cartpole: about 10 min on 2 cores)"
+           "--preset cpu-learn separates candidates (about 5 min on 2 cores)") if name == "cpu-smoke" else \
+        "enough training to separate good from bad candidates (cartpole: about 5 min on 2 cores)"
     print(f"[orso] {'no CUDA device: ' if cfg.preset == 'auto' else ''}preset {name} on the CPU {changed}: {why}. "
           "Pass --preset gpu (or explicit flags) to override.", file=sys.stderr)
     return cfg
