@@ -12,12 +12,12 @@ of its own episodes, never its reward (``utility.py``), the selector learns it, 
 - ``collector.py``   the rollout and the per-arm task-metric sums on the device
 - ``utility.py``     cs_j (episode window) and wacs (weighted step utility)
 - ``rounds.py``      new candidate sets inside a run and the best so far
-- ``run_logger.py``  history, TensorBoard, timeline, plot, summary
+- ``run_logger.py``  history, TensorBoard, timeline, plot; ``summary.py`` the run's end and summary.json
 - ``arms.py`` / ``batched_bank.py``  the K PPO learners; ``selectors.py`` the bandits
 
 Checkpointing is the composition of the parts' ``state_dict``s (``state_dict`` / ``load_state_dict``),
 written checked (``checkpoint.py``) into a run folder one process holds at a time (``run_dir.py``);
-``resume.py`` reads a run back.
+``run_state.py`` holds what is saved and reads a run back.
 Under torchrun one run spans several processes (``distributed.py``): every rank simulates its own
 worlds and holds every arm; rank 0 alone holds, reads and writes the run folder.
 """
@@ -41,13 +41,14 @@ from orso_warp.collector import RolloutCollector
 from orso_warp.config import OrsoConfig
 from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
 from orso_warp.provenance import provenance
-from orso_warp.resume import does_not_fit, read_for_resume
-from orso_warp.rounds import Rounds, arm_checkpoint
+from orso_warp.rounds import Rounds
 from orso_warp.run_dir import RunDir, RunLock, atomic_write_json, json_safe
 from orso_warp.run_logger import RunLogger, attach_run_log, human_normalised, logged_failure
+from orso_warp.run_state import does_not_fit, load_run_state, read_for_resume, run_state_dict, save_run
 from orso_warp.selectors import Selector, make_selector, weighted_step_utility
 from orso_warp.slots import SlotAllocator
 from orso_warp.stop import StopSignals
+from orso_warp.summary import finish_run
 from orso_warp.task import get_task
 from orso_warp.task_copy import copy_task
 from orso_warp.utility import MetricWindow
@@ -126,7 +127,7 @@ class Orso:
         self.wall_time = 0.0
         self.saved_steps = 0
         """Selection steps the checkpoint on disk (state.pt) covers."""
-        self._unsaved_arms = set(range(self.K))
+        self.unsaved_arms = set(range(self.K))
         """Arms whose rsl-rl checkpoint is older than their learner (only they are rewritten by ``save``)."""
         if not resuming:
             state = self.state_dict()  # every rank: it gathers their own parts
@@ -250,7 +251,7 @@ class Orso:
         blocks = self._choose_blocks()
         slices = self._allocate(blocks)
         active = [k for k, sl in enumerate(slices) if sl is not None]
-        self._unsaved_arms.update(active)
+        self.unsaved_arms.update(active)
         cs: dict[int, list[float]] = {k: [] for k in active}
         unstable = dict.fromkeys(active, 0)
         losses: dict[int, dict[str, float]] = {}
@@ -334,7 +335,7 @@ class Orso:
         self.arms = ArmSet(cands, self.device, self._new_window, self.round)
         for k in range(self.K):
             self.bank.reset_arm(k)
-        self._unsaved_arms = set(range(self.K))
+        self.unsaved_arms = set(range(self.K))
         self.selector = self._make_selector()
         self.obs = self.slots.clear()
 
@@ -349,66 +350,17 @@ class Orso:
 
         return best_arms(self)
 
-    # -- checkpoints --------------------------------------------------------------------------------
+    # -- checkpoints (run_state.py: what they hold, how they are written and read back) ---------------
     def state_dict(self) -> dict:
-        """Everything needed to continue after this step exactly as if never interrupted. Under torchrun:
-        rank 0's, with every other rank's own part (``rank_state``) under "other_ranks"."""
-        ranks = distributed.gather_to_rank0(self.rank_state())
-        return {
-            "step_index": self.step_index,
-            "total_env_steps": self.total_env_steps,
-            "wall_time": self.wall_time,
-            "selector": self.selector.state_dict(),
-            "arms": self.arms.state_dict(),
-            "bank": [self.bank.arm_state_dict(k) for k in range(self.K)],
-            **self.rank_state(),
-            "rounds": self.rounds.state_dict(),
-            "world_size": self.world_size,
-            "other_ranks": ranks[1:] if ranks else None,
-            "config": self.cfg.to_dict(),  # what resume checks config.json against
-        }
-
-    def rank_state(self) -> dict:
-        """What differs between the ranks of a torchrun run: their worlds and random streams."""
-        return {
-            "env_state": {k: v.cpu() for k, v in self.env.get_state().items()},
-            "env_generator": self.env.generator.get_state(),
-            "slots": self.slots.state_dict(),
-            "torch_rng": torch.get_rng_state(),
-            "cuda_rng": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None,
-        }
+        """Everything needed to continue after this step exactly as if never interrupted."""
+        return run_state_dict(self)
 
     def load_state_dict(self, state: dict) -> None:
-        self.step_index = state["step_index"]
-        self.total_env_steps = state["total_env_steps"]
-        self.wall_time = state["wall_time"]
-        self.selector.load_state_dict(state["selector"])
-        self.arms.load_state_dict(state["arms"])
-        for k, sd in enumerate(state["bank"]):
-            self.bank.load_arm_state_dict(k, sd)
-        own = state if distributed.rank() == 0 else state["other_ranks"][distributed.rank() - 1]
-        self.env.set_state({k: v.to(self.device) for k, v in own["env_state"].items()})
-        self.env.generator.set_state(own["env_generator"])
-        self.slots.load_state_dict(own["slots"])
-        torch.set_rng_state(own["torch_rng"])
-        if own["cuda_rng"] is not None:
-            torch.cuda.set_rng_state_all(own["cuda_rng"])
-        self.obs = self.env.get_observations()
-        self.rounds.load_state_dict(state["rounds"])
-        self.log.resume(self.step_index)
+        load_run_state(self, state)
 
     def save(self) -> None:
-        """state.pt, then the rsl-rl checkpoint of each live arm that learned since its last one (every
-        file written atomically and checked: ``checkpoint.save``; rank 0 only)."""
-        state = self.state_dict()  # every rank: it gathers their own parts
-        if distributed.is_rank0():
-            checkpoint.save(self.rd.state, state)
-        self.saved_steps = self.step_index  # only once state.pt holds it (a failed write keeps the last one)
-        if distributed.is_rank0():
-            for k in sorted(self._unsaved_arms - set(self.arms.unused())):
-                checkpoint.save(arm_checkpoint(self.rd, k, self.arms.stats[k].name, self.round),
-                                self.arm_checkpoint(k))
-        self._unsaved_arms.clear()
+        """state.pt, then the rsl-rl checkpoint of each live arm that learned since its last one."""
+        save_run(self)
 
     def arm_checkpoint(self, k: int) -> dict:
         """Arm k's rsl-rl checkpoint (loadable by rsl-rl's own modules) plus where it stands in the run."""
@@ -439,55 +391,8 @@ class Orso:
 
     # -- the end ------------------------------------------------------------------------------------
     def finish(self) -> dict:
-        best = self.rounds.best_overall(self)  # over every round; the current set's own best when rounds == 1
-        rules = best.pop("rules", None) if best else None
-        if best is None:
-            log.error("every arm was quarantined: no reward candidate to report (see summary.json arms)")
-            best = dict.fromkeys(("arm", "name", "round", "estimate", "checkpoint", "last_utility", "score_max"))
-        elif best["round"] == self.round and distributed.is_rank0():
-            self.rounds.save_best(self, best)
-        summary = {
-            "task": self.task.name,
-            "metric": self.task.metric_doc,
-            "selector": self.cfg.selector,
-            "mode": self.cfg.mode,
-            "baseline": self.cfg.baseline,
-            "best_arm": best["arm"],
-            "best_candidate": best["name"],
-            "best_round": best["round"],
-            "best_rule": self.best_rule,
-            "best_estimate": best["estimate"],
-            "best_checkpoint": best["checkpoint"],
-            "task_score": best["estimate"] if self.best_rule == "eval" else best["last_utility"],
-            "task_score_max": best["score_max"],
-            "best": rules,
-            "round": self.round,
-            "generation": self.rounds.events,
-            "env_steps": self.total_env_steps,
-            "budget_env_steps": self.budget_env_steps,
-            "wall_time_s": self.wall_time,
-            "selection_steps": self.step_index,
-            "arms": [
-                {"name": a.name, "pulls": a.pulls, "env_steps": a.env_steps, "last_utility": a.last_utility,
-                 "quarantined": a.quarantined, "unstable_worlds": a.unstable}
-                for a in self.arms.stats
-            ],
-        }
-        if best["name"] is None:
-            summary["no_best"] = "every arm was quarantined"
-        if not distributed.is_rank0():  # what follows reads or writes files: rank 0's job
-            return summary
-        summary.update(human_normalised(summary["task_score"], self.cfg.human_run, self.cfg.sparse_run))
-        self.log.finish(summary, self.arms.stats)
-        if self.cfg.record_episodes > 0 and best["name"] is not None:
-            from orso_warp.record import record_arm, record_checkpoint
-
-            if best["round"] == self.round:
-                record_arm(self, best["arm"], self.cfg.record_episodes)
-            else:  # the overall best is an arm of an earlier round: replay its saved checkpoint
-                record_checkpoint(self.rd, best, self.cfg.record_episodes, device=self.cfg.device,
-                                  seed=self.cfg.seed + 1)
-        return summary
+        """The run's summary (summary.json): the best candidate by the run's rule, every arm's standing."""
+        return finish_run(self)
 
     def close(self) -> None:
         self.log.close()
