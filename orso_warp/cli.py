@@ -16,7 +16,7 @@ import tyro
 
 # Only the flag dataclasses at import (config.py: no torch), so `--help` and a bad flag answer at once;
 # each command imports what it runs.
-from orso_warp.config import CurvesConfig, LLMConfig, OrsoConfig
+from orso_warp.config import CurvesConfig, LLMConfig, OrsoConfig, env_world_size
 
 if TYPE_CHECKING:
     from orso_warp.run_dir import RunDir
@@ -34,7 +34,7 @@ CPU_PRESETS: dict[str, dict[str, float | int]] = {
     "cpu-learn": {"num_envs": 64, "n_iters": 100, "budget": 8.0, "iters_per_step": 4, "validation_envs": 8,
                   "validation_steps": 20},
 }
-"""Presets for machines without CUDA; each replaces only the values still at their defaults."""
+"""Presets for machines without CUDA; each replaces only the values the user did not give (``apply_preset``)."""
 
 
 @dataclass
@@ -310,7 +310,7 @@ def main(argv: list[str] | None = None) -> None:
         if debug:  # the error itself, with its full traceback
             raise (e.__cause__ if isinstance(e, TrainingFailed) else e) from None
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
-        world = int(os.environ.get("WORLD_SIZE", "1"))  # torchrun's (read here: torch may not be loaded)
+        world = env_world_size()
         where = f" (rank {os.environ.get('RANK', '?')} of {world})" if world > 1 else ""
         print(f"orso-warp: error{where}: {msg}", file=sys.stderr)
         raise SystemExit(1 if isinstance(e, TrainingFailed) else 2) from None

@@ -16,6 +16,12 @@ from pathlib import Path
 from typing import Any, Literal
 
 
+def env_world_size() -> int:
+    """World size torchrun announces (1 without torchrun). Here, free of torch, so that the CLI's error
+    line and the config check read it without loading the training stack."""
+    return int(os.environ.get("WORLD_SIZE", "1"))
+
+
 @dataclass
 class PPOConfig:
     """rsl-rl 6.x PPO hyper-parameters shared by every arm (one full training = ``n_iters``)."""
@@ -205,7 +211,7 @@ class OrsoConfig:
             bad(f"rounds must be >= 1, got {self.rounds}")
         if self.rounds > 1 and self.generator == "none":
             bad("rounds > 1 needs --generator parametric or llm (new candidate sets must come from somewhere)")
-        if self.generator != "none" and int(os.environ.get("WORLD_SIZE", "1")) > 1:  # torchrun's
+        if self.generator != "none" and env_world_size() > 1:
             bad(f"--generator {self.generator} (new candidate sets within a run) is not supported under torchrun yet")
         if self.generator != "none" and self.baseline != "none":
             bad(f"--generator {self.generator} makes new candidate sets; it cannot run with --baseline {self.baseline}")
@@ -299,5 +305,6 @@ def resumed_config(stored: OrsoConfig, overrides: dict[str, Any]) -> OrsoConfig:
     return new
 
 
-__all__ = ["RESUME_SAFE", "CurvesConfig", "LLMConfig", "OrsoConfig", "PPOConfig", "config_diff", "resumed_config",
+__all__ = ["RESUME_SAFE", "CurvesConfig", "LLMConfig", "OrsoConfig", "PPOConfig", "config_diff", "env_world_size",
+           "resumed_config",
            "unsafe_changes"]

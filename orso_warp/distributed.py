@@ -55,6 +55,8 @@ from typing import Any, TypeVar
 import torch
 import torch.distributed as dist
 
+from orso_warp.config import env_world_size
+
 T = TypeVar("T")
 
 SAME_WORLDS_ENV = "ORSO_WARP_SAME_WORLDS_ON_EVERY_RANK"
@@ -62,11 +64,6 @@ SAME_WORLDS_ENV = "ORSO_WARP_SAME_WORLDS_ON_EVERY_RANK"
 is G copies of one rank's data and must reproduce the one-process run (tests/test_distributed.py)."""
 _RANK_SEED_STRIDE = 1000
 _CPU = torch.device("cpu")
-
-
-def env_world_size() -> int:
-    """World size torchrun announces (1 without torchrun)."""
-    return int(os.environ.get("WORLD_SIZE", "1"))
 
 
 def init_from_env(timeout_s: float = 1800.0) -> bool:

@@ -35,6 +35,8 @@ from typing import IO, Any
 
 import torch
 
+from orso_warp.config import env_world_size
+
 log = logging.getLogger(__name__)
 
 
@@ -201,7 +203,7 @@ class RunDir:
     def resume_hint(self, saved_steps: int) -> str:
         """What is kept after a stop or a failure, and the command that continues the run."""
         kept = "the start-up checkpoint" if saved_steps == 0 else f"the checkpoint after selection step {saved_steps - 1}"
-        world = int(os.environ.get("WORLD_SIZE", "1"))  # torchrun's: a resume needs as many processes
+        world = env_world_size()  # a resume under torchrun needs as many processes
         command = f"orso-warp train --resume {self.path}" if world <= 1 else (
             f"torchrun --nproc-per-node {world} [--nnodes ...] -m orso_warp.cli train --resume {self.path}")
         return f"{kept} is kept; resume with: {command}"
