@@ -1,20 +1,26 @@
-"""Env-steps/s of the whole ORSO loop (physics + K policies + PPO updates) vs one PPO learner alone.
+"""Env-steps/s of the whole ORSO loop (physics + K policies + PPO updates) against the env loop alone.
 
-Same env, same batch, same run: each case builds an ``Orso`` run and times whole selection steps
-(one PPO iteration each) after warm-up. Cases:
+Same env, same card, same run: for each batch size the env loop alone is timed first (``OrsoEnv.step``
+with uniform random actions, no learner, as ``bench_sim.py``), then each case builds an ``Orso`` run
+and times whole selection steps (one PPO iteration each) after warm-up. Issue 18's goals are the
+``vs env loop`` column: one arm >= 0.85, ORSO split K = 8 and 16 >= 0.8. Cases:
 
-    one learner     --baseline human, one stock rsl-rl PPO on all slots
-    single K        the paper's ORSO: all slots to the chosen arm, stock learners
-    split K         K arms on K blocks of the batch, stock learners (launch-bound: ~K x one)
-    split K batched the stacked bank (batched_bank.py), CUDA-graphed on GPU
-    one batched     the stacked bank with one arm
+    one stock       --baseline human, one stock rsl-rl PPO on all slots (the reference learner)
+    one             --baseline human, the batched bank (the default) with one arm
+    single K        the paper's ORSO: all slots to one arm per step, K arms in the bank
+    split K         K arms on K blocks of the batch
 
-    python experiments/bench_train.py                        # humanoid, 4096 envs, K = 8 and 16
-    python experiments/bench_train.py --task cartpole --num-envs 256 --ks 4 --steps 2   # CPU smoke
-    torchrun --nproc-per-node 4 experiments/bench_train.py --task ant   # one run over 4 GPUs (--num-envs each)
+    python experiments/bench_train.py                      # humanoid, 4096 and 8192 worlds, K = 1, 8, 16
+    python experiments/bench_train.py --precisions fp32 tf32 --worlds 4096
+    python experiments/bench_train.py --task cartpole --worlds 256 --ks 1 4 --steps 2   # CPU smoke
+    torchrun --nproc-per-node 4 experiments/bench_train.py --task ant   # one run over 4 GPUs (--worlds each)
 
-Under torchrun each rank simulates --num-envs worlds; the table gives env-steps/s of all ranks together
-(every rank's env steps over the slowest rank's time) and of each rank.
+Single mode times the round-robin selector after every arm has had a step, so each arm's captured env
+step exists (a long run captures each once); the selector's choice does not change an iteration's cost.
+The physics cost depends on the actions (a falling humanoid has more contacts than one standing), so the
+env loop alone is timed under random actions, as the reference figures in docs/benchmarks.md are.
+Under torchrun each rank simulates --worlds worlds; rates are of all ranks together (every rank's env
+steps over the slowest rank's time), and of each rank.
 """
 
 from __future__ import annotations
@@ -39,35 +45,64 @@ def sync(run: Orso) -> None:
         torch.cuda.synchronize(run.device)
 
 
-def time_case(cfg: OrsoConfig, steps: int, warmup: int) -> tuple[float, list[float]]:
-    """Env-steps/s over ``steps`` timed selection steps (TensorBoard logging off: host-side I/O only): of
-    every rank together, and of each rank (one entry without torchrun)."""
-    run = Orso(cfg)
-    run.log.iteration = lambda *args, **kwargs: None
+def timed(run: Orso, fn, steps: int, warmup: int) -> tuple[float, list[float]]:
+    """Env-steps/s over ``steps`` calls of ``fn`` after ``warmup``: of every rank together, and of each rank."""
     for _ in range(warmup):
-        run.selection_step()
+        fn()
     sync(run)
     distributed.barrier()
     t0 = time.perf_counter()
     env_steps0 = run.total_env_steps
     for _ in range(steps):
-        run.selection_step()
+        fn()
     sync(run)
     seconds = distributed.all_gather_object(time.perf_counter() - t0)
     own_steps = (run.total_env_steps - env_steps0) / run.world_size  # total_env_steps counts every rank's worlds
-    run.close()
     return own_steps * run.world_size / max(seconds), [own_steps / s for s in seconds]
+
+
+def time_case(cfg: OrsoConfig, steps: int, warmup: int) -> tuple[float, list[float]]:
+    """The whole loop: env-steps/s of ``steps`` selection steps (TensorBoard logging off: host-side I/O only)."""
+    run = Orso(cfg)
+    run.log.iteration = lambda *args, **kwargs: None
+    try:
+        return timed(run, run.selection_step, steps, warmup)
+    finally:
+        run.close()
+
+
+def time_env_alone(cfg: OrsoConfig, steps: int, warmup: int) -> tuple[float, list[float]]:
+    """The env loop alone on the same env: one "iteration" = num_steps_per_env steps of uniform random actions."""
+    run = Orso(cfg)
+    run.log.iteration = lambda *args, **kwargs: None
+    run.selection_step()  # the run's slot allocation and reward slots, as the loop steps the env
+    env, T = run.env, run.cfg.ppo.num_steps_per_env
+    actions = torch.empty(env.num_envs, env.num_actions, device=run.device)
+
+    def iteration() -> None:
+        with torch.inference_mode():
+            for _ in range(T):
+                env.step(actions.uniform_(-1.0, 1.0))
+        run.total_env_steps += env.num_envs * T * run.world_size
+
+    try:
+        return timed(run, iteration, steps, warmup)
+    finally:
+        run.close()
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="humanoid")
-    p.add_argument("--num-envs", type=int, default=4096)
-    p.add_argument("--ks", type=int, nargs="+", default=[8, 16])
+    p.add_argument("--worlds", type=int, nargs="+", default=[4096, 8192], help="worlds (per rank under torchrun)")
+    p.add_argument("--ks", type=int, nargs="+", default=[1, 8, 16], help="arms; K = 1 is the one-learner case")
+    p.add_argument("--modes", nargs="+", default=["single", "split"], choices=("single", "split"))
+    p.add_argument("--precisions", nargs="+", default=["fp32"], choices=("fp32", "tf32"),
+                   help="learner matmul precision of the batched cases (OrsoConfig.learner_precision)")
+    p.add_argument("--no-stock", action="store_true", help="skip the one-stock-learner reference case")
     p.add_argument("--steps", type=int, default=4, help="timed selection steps (one PPO iteration each)")
     p.add_argument("--warmup", type=int, default=2)
     p.add_argument("--device", default=None)
-    p.add_argument("--cases", nargs="+", default=["one", "one_batched", "single", "split", "split_batched"])
     args = p.parse_args()
 
     task = get_task(args.task)
@@ -85,49 +120,62 @@ def main() -> None:
                 (d / f"{n}.py").write_text((cand_dir / f"{n}.py").read_text())
         return str(d)
 
-    def cfg(**kw) -> OrsoConfig:
-        base = dict(task=args.task, num_envs=args.num_envs, device=args.device, n_iters=100_000, iters_per_step=1,
+    def cfg(worlds: int, **kw) -> OrsoConfig:
+        base = dict(task=args.task, num_envs=worlds, device=args.device, n_iters=100_000, iters_per_step=1,
                     budget=1000.0, progress=False, record_episodes=0, ppo=PPOConfig(),
                     run_dir=str(tmp / f"run-{time.time_ns()}"))
         return OrsoConfig(**(base | kw))
 
+    ppo = OrsoConfig(task=args.task).for_task(task).ppo  # the task's own PPO settings, as every case runs
     dev = "cuda" if torch.cuda.is_available() and args.device in (None, "cuda") else (args.device or "cpu")
     card = torch.cuda.get_device_name() if dev.startswith("cuda") else "CPU"
     world = distributed.env_world_size()
     say = print if os.environ.get("RANK", "0") == "0" else (lambda *a, **k: None)  # rank 0 prints the table
-    procs = f"  processes: {world} ({args.num_envs} worlds each)" if world > 1 else ""
-    say(f"device: {card}  date: {time.strftime('%Y-%m-%d')}  task: {args.task}  envs: {args.num_envs}{procs}  "
-        f"PPO: 24 steps x 5 epochs x 4 minibatches, MLP 256-128-128")
-    say("| case | K | env-steps/s | per rank | cost vs one stock learner |")
-    say("|---|---|---|---|---|")
-    base = None
+    procs = f"  processes: {world} (--worlds each)" if world > 1 else ""
+    mlp = "-".join(map(str, ppo.hidden_dims))
+    say(f"device: {card}  date: {time.strftime('%Y-%m-%d')}  task: {args.task}{procs}  PPO: {ppo.num_steps_per_env} "
+        f"steps x {ppo.num_learning_epochs} epochs x {ppo.num_mini_batches} minibatches, MLP {mlp}; "
+        f"{args.steps} timed iterations per case")
+    say("| case | K | worlds | learner | env-steps/s | vs env loop alone | per rank |")
+    say("|---|---|---|---|---|---|---|")
 
-    def case(name: str, k: int, c: OrsoConfig) -> None:
-        """Time one case and print its row at once (a failure is printed, the other cases still run)."""
-        nonlocal base
-        try:
-            rate, per_rank = time_case(c, args.steps, args.warmup)
-        except Exception as e:  # noqa: BLE001 - a benchmark reports what broke and goes on
-            say(f"| {name} | {k} | failed: {type(e).__name__}: {e} | - | - |", flush=True)
-            return
-        if base is None and name == "one stock learner":
-            base = rate
-        ratio = f"{base / rate:.2f}x" if base else "-"
-        ranks = ", ".join(f"{r / 1e3:.1f} k" for r in per_rank)
-        say(f"| {name} | {k} | {rate / 1e3:.1f} k | {ranks} | {ratio} |", flush=True)
+    t_start = time.perf_counter()
+    for worlds in args.worlds:
+        alone = None
 
-    if "one" in args.cases:
-        case("one stock learner", 1, cfg(baseline="human"))
-    if "one_batched" in args.cases:
-        case("one batched learner", 1, cfg(baseline="human", bank="batched"))
-    for k in args.ks:
-        split = dict(candidates=subset(k), mode="split", num_blocks=k, selector="round_robin")
-        if "single" in args.cases:
-            case("ORSO single, stock", k, cfg(candidates=subset(k)))
-        if "split" in args.cases:
-            case("ORSO split, stock", k, cfg(**split))
-        if "split_batched" in args.cases:
-            case("ORSO split, batched bank", k, cfg(**split, bank="batched"))
+        def case(name: str, k: int, learner: str, fn, c: OrsoConfig, warmup: int, worlds: int = worlds) -> None:
+            """Time one case and print its row at once (a failure is printed, the other cases still run)."""
+            nonlocal alone
+            try:
+                rate, per_rank = fn(c, args.steps, warmup)
+            except Exception as e:  # noqa: BLE001 - a benchmark reports what broke and goes on
+                say(f"| {name} | {k} | {worlds} | {learner} | failed: {type(e).__name__}: {e} | - | - |", flush=True)
+                return
+            if fn is time_env_alone:
+                alone = rate
+            ratio = f"**{rate / alone:.2f}**" if alone and fn is not time_env_alone else "-"
+            ranks = ", ".join(f"{r / 1e3:.1f} k" for r in per_rank)
+            say(f"| {name} | {k} | {worlds} | {learner} | {rate / 1e3:.1f} k | {ratio} | {ranks} |", flush=True)
+
+        case("env loop alone", 0, "-", time_env_alone, cfg(worlds, baseline="human"), args.warmup)
+        if not args.no_stock:
+            case("one learner", 1, "stock fp32", time_case, cfg(worlds, baseline="human", bank="stock"), args.warmup)
+        for k in args.ks:  # both precisions of a case side by side
+            for precision in args.precisions:
+                learner = f"batched {precision}"
+                if k == 1:
+                    case("one learner", 1, learner, time_case,
+                         cfg(worlds, baseline="human", learner_precision=precision), args.warmup)
+                    continue
+                if "single" in args.modes:  # every arm's first step (its env-step capture) in the warm-up
+                    case("ORSO single", k, learner, time_case,
+                         cfg(worlds, candidates=subset(k), selector="round_robin", learner_precision=precision),
+                         args.warmup + k)
+                if "split" in args.modes:
+                    case("ORSO split", k, learner, time_case,
+                         cfg(worlds, candidates=subset(k), mode="split", num_blocks=k, selector="round_robin",
+                             learner_precision=precision), args.warmup)
+    say(f"(all cases: {time.perf_counter() - t_start:.0f} s)")
 
 
 if __name__ == "__main__":

@@ -4,9 +4,9 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
-# full length, for a session with more device time).
+# full length, for a session with more device time); I, J, K on 2026-12-20.
 set -u
 out=${1:?out dir}
 part=${2:?part A, B or C}
@@ -154,6 +154,17 @@ for line in open(sys.argv[1]): r = json.loads(line); print(r['step'], r['env_ste
       runs/learn200_$t/history.jsonl >> "$out/learn200_cp16.txt"
   done
   cp experiments/results/curves/cartpole_parametric16_s0.json "$out/" 2>/dev/null
+  ;;
+I)
+  # Issue 18, alone on the card: the CUDA tests on this tree (the batched bank is now the default), one
+  # humanoid iteration profiled, then the whole loop against the env loop alone, K = 1, 8, 16, single and
+  # split, fp32 and tf32 learners, 4096 then 8192 worlds (rows print as they finish: a timeout keeps them)
+  timeout 200 python -m pytest -q -x -p no:cacheprovider tests/test_batched_bank.py tests/test_guard_cuda.py \
+    tests/test_step_graphs.py 2>&1 | tail -25 | tee "$out/gpu_tests.txt"
+  timeout 90 python experiments/profile_iteration.py --task humanoid --bank batched 2>&1 | head -45 \
+    | tee "$out/profile_batched.txt"
+  timeout ${BENCH_TIMEOUT:-290} python experiments/bench_train.py --worlds 4096 8192 --ks 1 8 16 --precisions fp32 tf32 \
+    --steps 3 --warmup 2 2>&1 | grep -v Warning | tee "$out/bench_train.txt"
   ;;
 esac
 ls -la "$out"

@@ -45,11 +45,13 @@ def main() -> None:
     ap.add_argument("--mode", default="single", choices=("single", "split"))
     ap.add_argument("--k", type=int, default=8, help="arms (the shipped set's first k candidates)")
     ap.add_argument("--warmup", type=int, default=3, help="selection steps before the profiled one")
+    ap.add_argument("--precision", default="fp32", choices=("fp32", "tf32"), help="OrsoConfig.learner_precision")
     ap.add_argument("--trace", default=None)
     args = ap.parse_args()
     cfg = OrsoConfig(task=args.task, num_envs=args.num_envs, bank=args.bank, mode=args.mode,
                      num_blocks=args.k if args.mode == "split" else 8, n_iters=100, budget=100.0, iters_per_step=1,
-                     record_episodes=0, eval_episodes=0, progress=False, ppo=PPOConfig())
+                     record_episodes=0, eval_episodes=0, progress=False, ppo=PPOConfig(),
+                     learner_precision=args.precision)
     run = Orso(cfg)
     run.log.iteration = lambda *a, **k: None  # TensorBoard I/O is not the loop's
     for _ in range(args.warmup):
@@ -66,7 +68,7 @@ def main() -> None:
         torch.cuda.synchronize()
     wall = time.perf_counter() - t0
     events = prof.key_averages()
-    print(f"{args.task} {args.bank} {args.mode} K={run.K} {args.num_envs} worlds on {torch.cuda.get_device_name()}: "
+    print(f"{args.task} {args.bank} {args.precision} {args.mode} K={run.K} {args.num_envs} worlds on {torch.cuda.get_device_name()}: "
           f"one iteration {wall * 1e3:.1f} ms ({cfg.num_envs * cfg.ppo.num_steps_per_env / wall / 1e3:.0f} k env-steps/s)")
     print("| range | calls | wall ms (CPU side) | share | GPU ms |")
     print("|---|---|---|---|---|")

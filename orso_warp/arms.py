@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import io
 from abc import ABC, abstractmethod
+from collections.abc import Iterator
 from types import SimpleNamespace
 
 import torch
@@ -83,6 +84,26 @@ class ArmBank(ABC):
         return [k for k, s in enumerate(self.slices) if s is not None]
 
 
+@contextlib.contextmanager
+def matmul_precision(precision: str, device: torch.device | str) -> Iterator[None]:
+    """CUDA fp32 matmuls inside the block in TF32 (``"tf32"``) or full fp32 (``"fp32"``), restored after.
+
+    Scoped to the learners' calls so the physics, the rewards and the user's own code keep the process
+    setting; CPU devices are left alone. A CUDA graph keeps the kernels chosen at its capture, so a
+    graphed call needs the setting only then. ``set_float32_matmul_precision`` rather than the
+    ``fp32_precision`` attributes: it keeps torch's legacy ``allow_tf32`` flag readable for other code.
+    """
+    if torch.device(device).type != "cuda":
+        yield
+        return
+    old = torch.get_float32_matmul_precision()
+    torch.set_float32_matmul_precision("high" if precision == "tf32" else "highest")
+    try:
+        yield
+    finally:
+        torch.set_float32_matmul_precision(old)
+
+
 def _quiet(fn, *args, **kwargs):
     """rsl-rl prints each model it builds; K arms would flood the console."""
     with contextlib.redirect_stdout(io.StringIO()):
@@ -95,8 +116,10 @@ class StockArmBank(ArmBank):
     Correct and simple, but every learner is launch-bound, so K learners cost ~K times one.
     """
 
-    def __init__(self, num_arms: int, obs: TensorDict, num_actions: int, cfg: PPOConfig, device: str | torch.device):
+    def __init__(self, num_arms: int, obs: TensorDict, num_actions: int, cfg: PPOConfig, device: str | torch.device,
+                 *, precision: str = "fp32"):
         self.num_arms = num_arms
+        self.precision = precision
         self.num_envs = obs.batch_size[0]
         self.num_actions = num_actions
         self.cfg = cfg
@@ -137,9 +160,10 @@ class StockArmBank(ArmBank):
         self.slices = list(slices)
 
     def act(self, obs: TensorDict) -> torch.Tensor:
-        for k in self.active_arms():
-            sl = self.slices[k]
-            self._actions[sl] = self.learners[k].act(obs[sl])
+        with matmul_precision(self.precision, self.device):
+            for k in self.active_arms():
+                sl = self.slices[k]
+                self._actions[sl] = self.learners[k].act(obs[sl])
         return self._actions
 
     def process_env_step(self, obs: TensorDict, rewards: torch.Tensor, dones: torch.Tensor, extras: dict) -> None:
@@ -149,14 +173,16 @@ class StockArmBank(ArmBank):
             self.learners[k].process_env_step(obs[sl], rewards[sl], dones[sl], sub)
 
     def compute_returns(self, obs: TensorDict) -> None:
-        for k in self.active_arms():
-            self.learners[k].compute_returns(obs[self.slices[k]])
+        with matmul_precision(self.precision, self.device):
+            for k in self.active_arms():
+                self.learners[k].compute_returns(obs[self.slices[k]])
 
     def update(self) -> dict[int, dict[str, float]]:
         out = {}
-        for k in self.active_arms():
-            losses, _stats = self.learners[k].update()  # rsl-rl 6.x: (mean losses, optimizer/model stats)
-            out[k] = losses | {"learning_rate": self.learners[k].learning_rate}
+        with matmul_precision(self.precision, self.device):
+            for k in self.active_arms():
+                losses, _stats = self.learners[k].update()  # rsl-rl 6.x: (mean losses, optimizer/model stats)
+                out[k] = losses | {"learning_rate": self.learners[k].learning_rate}
         return out
 
     def act_inference(self, obs: TensorDict, arm: int) -> torch.Tensor:
@@ -175,4 +201,4 @@ class StockArmBank(ArmBank):
         return self.learners[arm].get_policy()
 
 
-__all__ = ["ArmBank", "PPOConfig", "StockArmBank"]
+__all__ = ["ArmBank", "PPOConfig", "StockArmBank", "matmul_precision"]

@@ -21,7 +21,7 @@ import torch
 from tensordict import TensorDict
 
 from orso_warp import distributed
-from orso_warp.arms import ArmBank, PPOConfig
+from orso_warp.arms import ArmBank, PPOConfig, matmul_precision
 from orso_warp.cuda_graphs import GraphedCall
 from orso_warp.slot_storage import SlotRolloutStorage
 from orso_warp.stacked_models import StackedActorCritic, log_prob
@@ -37,8 +37,10 @@ class BatchedArmBank(ArmBank):
     """
 
     def __init__(self, num_arms: int, obs: TensorDict, num_actions: int, cfg: PPOConfig, device: str | torch.device,
-                 *, use_cuda_graphs: bool = True, blocks_per_arm: int = 4):
+                 *, use_cuda_graphs: bool = True, blocks_per_arm: int = 4, precision: str = "fp32"):
         self.num_arms = num_arms
+        self.precision = precision
+        """fp32 or tf32 matmuls (``arms.matmul_precision``), set while each graph is captured or run eagerly."""
         self.num_envs = N = obs.batch_size[0]
         self.num_actions = A = num_actions
         self.num_steps = cfg.num_steps_per_env
@@ -66,7 +68,11 @@ class BatchedArmBank(ArmBank):
         hint = "Construct the bank with use_cuda_graphs=False to run the eager path."
 
         def graphed(fn: Callable[[], None], name: str, enabled: bool = True) -> GraphedCall[None]:
-            return GraphedCall(fn, f"BatchedArmBank.{name}", stream, enabled=self.use_cuda_graphs and enabled, hint=hint)
+            def run() -> None:
+                with matmul_precision(self.precision, self.device):
+                    fn()
+
+            return GraphedCall(run, f"BatchedArmBank.{name}", stream, enabled=self.use_cuda_graphs and enabled, hint=hint)
 
         self._g_act = graphed(self._act_impl, "act")
         self._g_step = graphed(self._process_impl, "process_env_step")

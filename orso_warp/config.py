@@ -146,8 +146,13 @@ class OrsoConfig:
     metric_max_age: int | None = None
     """Episode-total metrics: the oldest finished episodes cs_j may use, in the arm's own PPO iterations.
     None: one longest episode, ceil(episode_length / ppo.num_steps_per_env)."""
-    bank: Literal["stock", "batched"] = "stock"
-    """stock: one rsl-rl PPO per arm (reference). batched: the stacked bank (batched_bank.py)."""
+    bank: Literal["stock", "batched"] = "batched"
+    """batched: the K learners as one stacked computation, CUDA-graphed (batched_bank.py; equal to stock
+    rsl-rl in the parity tests). stock: one unmodified rsl-rl PPO per arm (the reference)."""
+    learner_precision: Literal["fp32", "tf32"] = "fp32"
+    """fp32 matmuls of the learners (policy inference, PPO update) on CUDA: fp32 = full precision, as rsl-rl
+    runs; tf32 = TensorFloat-32 tensor cores (10-bit mantissa products, fp32 sums). The physics and the
+    rewards are never affected. docs/benchmarks.md has both's speed and learning curves."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     seed: int = 0
     run_dir: str | None = None
@@ -201,6 +206,8 @@ class OrsoConfig:
             bad(f"utility_gamma must be in [0, 1], got {self.utility_gamma}")
         if self.bank not in ("stock", "batched"):
             bad(f"bank must be 'stock' or 'batched', got {self.bank!r}")
+        if self.learner_precision not in ("fp32", "tf32"):
+            bad(f"learner_precision must be 'fp32' or 'tf32', got {self.learner_precision!r}")
         if self.ppo.num_steps_per_env < 1 or self.ppo.num_mini_batches < 1:
             bad("ppo.num_steps_per_env and ppo.num_mini_batches must be >= 1")
         if self.generator not in ("none", "parametric", "llm"):

@@ -160,8 +160,9 @@ class Orso:
         if cfg.bank == "batched":
             from orso_warp.batched_bank import BatchedArmBank
 
-            return BatchedArmBank(self.K, obs, self.env.num_actions, cfg.ppo, self.device)
-        return StockArmBank(self.K, obs, self.env.num_actions, cfg.ppo, self.device)
+            return BatchedArmBank(self.K, obs, self.env.num_actions, cfg.ppo, self.device,
+                                  precision=cfg.learner_precision)
+        return StockArmBank(self.K, obs, self.env.num_actions, cfg.ppo, self.device, precision=cfg.learner_precision)
 
     def _make_selector(self) -> Selector:
         kwargs = dict(self.cfg.selector_args)

@@ -65,11 +65,12 @@ def _force_stock(stock: StockArmBank) -> dict:
     return forced
 
 
-def _banks(num_arms: int, cfg: PPOConfig, seed: int = 0, device: str = "cpu", graphs: bool = False):
+def _banks(num_arms: int, cfg: PPOConfig, seed: int = 0, device: str = "cpu", graphs: bool = False,
+           precision: str = "fp32"):
     torch.manual_seed(seed)
     obs = TensorDict({"policy": torch.zeros(N, D, device=device)}, batch_size=[N], device=device)
     stock = StockArmBank(num_arms, obs, A, cfg, device)
-    batched = BatchedArmBank(num_arms, obs, A, cfg, device, use_cuda_graphs=graphs)
+    batched = BatchedArmBank(num_arms, obs, A, cfg, device, use_cuda_graphs=graphs, precision=precision)
     for k in range(num_arms):
         batched.load_arm_state_dict(k, stock.arm_state_dict(k))
     return stock, batched
@@ -312,6 +313,46 @@ def test_cuda_graphs_match_eager():
         for key in ("actor_state_dict", "critic_state_dict"):
             for name in sd_e[key]:
                 torch.testing.assert_close(sd_g[key][name], sd_e[key][name], rtol=1e-4, atol=1e-5)
+
+
+@cuda
+def test_tf32_graphs_are_captured_in_tf32_and_stay_close():
+    """learner_precision="tf32": the graphs captured under it multiply in TF32 (the results differ from
+    fp32 in the last bits), PPO's numbers stay within TF32's rounding, and the process setting is kept."""
+    cfg = _cfg()
+    allocations = [_slices((0, 10), (10, 32), (32, 64)), _slices(None, (0, 40), (40, 64))]
+    before = torch.get_float32_matmul_precision()
+    runs, states = [], []
+    for precision in ("fp32", "tf32"):
+        _, batched = _banks(3, cfg, seed=0, device="cuda", graphs=True, precision=precision)
+        runs.append(_own_sampling_run(batched, allocations, seed=5))
+        states.append([batched.arm_state_dict(k)["actor_state_dict"] for k in range(3)])
+        assert batched._g_update.graph is not None
+    assert torch.get_float32_matmul_precision() == before
+    differs = False
+    for sd_f, sd_t in zip(*states):
+        for name in sd_f:
+            torch.testing.assert_close(sd_t[name], sd_f[name], rtol=2e-2, atol=2e-3)
+            differs |= not torch.equal(sd_t[name], sd_f[name])
+    assert differs, "tf32 gave bit-identical weights: the graphs were not captured in TF32"
+    for full, tf32 in zip(*runs):
+        for k in full:
+            assert tf32[k]["value"] == pytest.approx(full[k]["value"], rel=5e-2, abs=1e-3)
+
+
+def test_matmul_precision_is_scoped_to_cuda_learners():
+    """The learner's TF32 setting is set inside the block and restored after; CPU banks leave it alone."""
+    from orso_warp.arms import matmul_precision
+
+    before = torch.get_float32_matmul_precision()
+    with matmul_precision("tf32", "cpu"):
+        assert torch.get_float32_matmul_precision() == before
+    with matmul_precision("tf32", "cuda"):  # only the setting: no CUDA device needed
+        assert torch.get_float32_matmul_precision() == "high"
+        with matmul_precision("fp32", torch.device("cuda", 0)):
+            assert torch.get_float32_matmul_precision() == "highest"
+        assert torch.get_float32_matmul_precision() == "high"
+    assert torch.get_float32_matmul_precision() == before
 
 
 def test_rollout_and_update_have_no_host_round_trips():
