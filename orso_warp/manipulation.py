@@ -18,8 +18,9 @@ Per-joint entries are in actuator order: the joint of actuator k is ``actuator_t
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -190,6 +191,10 @@ class ReorientationSpec:
     """Reset noise on each joint, as a fraction of its range (uniform +-)."""
     pos_noise: float = 0.01
     """Reset noise on the cube's position, m (uniform +- per axis)."""
+    n_iters: int = 1000
+    """PPO iterations of one full training (Task.n_iters)."""
+    ppo: dict[str, Any] = field(default_factory=dict)
+    """PPO settings other than PPOConfig's defaults (Task.ppo): Isaac Gym's rl_games settings of the task."""
 
 
 def reorientation_num_obs(num_actuated: int, num_fingertips: int) -> int:
@@ -357,4 +362,6 @@ def make_reorientation_task(spec: ReorientationSpec, joints_doc: str) -> Task:
         nconmax=spec.nconmax,
         njmax=spec.njmax,
         needs_kinematics=True,
+        n_iters=spec.n_iters,
+        ppo=dict(spec.ppo),
     )

@@ -2,8 +2,15 @@
 
 Task metric: goal orientations reached per episode (Isaac Gym's consecutive successes; see
 ``orso_warp/manipulation.py`` for the exact definition). One control step = 0.04 s; the episode fails
-when the cube drops (its centre 0.24 m from the in-hand position) and times out after 250 steps = 10 s.
-Actions: one joint position target per actuator, [-1, 1] -> the joint's range.
+when the cube drops (its centre 0.24 m from the in-hand position) and times out after 500 steps = 20 s
+(Isaac Gym's AllegroHand: 600 steps at 30 Hz). Actions: one joint position target per actuator,
+[-1, 1] -> the joint's range.
+
+PPO settings: Isaac Gym's AllegroHandPPO.yaml (rl_games) where rsl-rl has the knob: MLP 512-256-128,
+horizon 8, 5 epochs, 4 minibatches (its 16384 x 8 / 32768), learning rate 5e-3, adaptive with KL 0.02.
+Its reward_shaper scale_value 0.01 is in the human reward (rsl-rl has no reward scale or value
+normalisation). n_iters: Isaac's max_epochs 5000, at a quarter of its 16384 worlds (a guess at what a
+learning check needs, not a measured curve).
 """
 
 from pathlib import Path
@@ -18,9 +25,12 @@ TASK = make_reorientation_task(
         fingertips=["ff_tip", "mf_tip", "rf_tip", "th_tip"],
         default_pose={},  # all joints at 0 (the thumb's base at its lower limit, 0.263 rad)
         frame_skip=8,  # 5 ms timestep -> 0.04 s control step
-        episode_length=250,
+        episode_length=500,  # 20 s, as Isaac Gym's 600 steps at 30 Hz
         nconmax=32,
         njmax=160,
+        n_iters=5000,
+        ppo={"num_steps_per_env": 8, "hidden_dims": (512, 256, 128), "num_learning_epochs": 5, "num_mini_batches": 4,
+             "learning_rate": 5e-3, "schedule": "adaptive", "desired_kl": 0.02},  # fmt: skip
     ),
     joints_doc="index ffj0-3, middle mfj0-3, ring rfj0-3, thumb thj0-3; index, middle, ring, thumb",
 )

@@ -7,6 +7,11 @@ One control step = 0.02 s; an episode times out after 500 steps = 10 s, and fail
 rule) when a finger gets more than 4 cm past the handle toward the cabinet.
 Actions (9, actuator order: joint1-7, the two fingers): target velocities. Each joint's position target
 moves by action x 2 rad/s (fingers: action x 0.2 m/s) and is held by a stiff servo (see the MJCF).
+
+PPO settings: Isaac Gym's FrankaCabinetPPO.yaml (rl_games) where rsl-rl has the knob: MLP 256-128-64,
+horizon 16, 8 epochs, 8 minibatches (its 4096 x 16 / 8192), learning rate 5e-4, adaptive with KL 0.008,
+1500 iterations (its max_epochs, same 4096 worlds). Its reward_shaper scale_value 0.01 is in the human
+reward (rsl-rl has no reward scale or value normalisation).
 """
 
 from pathlib import Path
@@ -261,4 +266,7 @@ TASK = Task(
     nconmax=16,
     njmax=80,
     needs_kinematics=True,
+    n_iters=1500,
+    ppo={"num_steps_per_env": 16, "hidden_dims": (256, 128, 64), "num_learning_epochs": 8, "num_mini_batches": 8,
+         "learning_rate": 5e-4, "schedule": "adaptive", "desired_kl": 0.008},  # fmt: skip
 )
