@@ -163,8 +163,46 @@ I)
     tests/test_step_graphs.py 2>&1 | tail -25 | tee "$out/gpu_tests.txt"
   timeout 90 python experiments/profile_iteration.py --task humanoid --bank batched 2>&1 | head -45 \
     | tee "$out/profile_batched.txt"
-  timeout ${BENCH_TIMEOUT:-290} python experiments/bench_train.py --worlds 4096 8192 --ks 1 8 16 --precisions fp32 tf32 \
+  timeout ${BENCH_TIMEOUT:-200} python experiments/bench_train.py --worlds 4096 --ks 1 8 16 --precisions fp32 tf32 \
     --steps 3 --warmup 2 2>&1 | grep -v Warning | tee "$out/bench_train.txt"
+  timeout ${BENCH_TIMEOUT:-140} python experiments/bench_train.py --worlds 8192 --ks 1 8 16 --modes split --no-stock \
+    --precisions fp32 tf32 --steps 3 --warmup 2 2>&1 | grep -v Warning | tail -n +3 | tee -a "$out/bench_train.txt"
+  ;;
+J|K)
+  # Learning, several jobs sharing the card (curves, not timings). J: ant's parametric-16 curves (issue 14;
+  # resumed by K), the human-reward ant with TF32 learners against the committed fp32 curve (issue 18),
+  # franka with Isaac Gym's PPO settings and reward scale (issue 15). K: the ant curves on, and both hands.
+  mkdir -p runs experiments/results/before_after
+  learn() {  # task n_iters iters_per_step stop_s: a human-reward training, its per-step utility and lr
+    python -c "import json, sys
+from orso_warp.orso import Orso, OrsoConfig
+t, n, m, stop = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
+s = Orso(OrsoConfig(task=t, baseline='human', n_iters=n, budget=1, iters_per_step=m, progress=False, stop_after_s=stop,
+                    run_dir=f'runs/learn_{t}', record_episodes=0)).run()
+print(t, {k: s.get(k) for k in ('task_score', 'task_score_max', 'env_steps', 'wall_time_s', 'message')})
+for line in open(f'runs/learn_{t}/history.jsonl'):
+    r = json.loads(line)
+    print(r['step'], r['env_steps'], r['utility'], {k: v.get('learning_rate') for k, v in r['losses'].items()},
+          {k: round(v.get('episode_length', 0), 1) for k, v in r['components'].items()})" "$@"
+  }
+  if [ "$part" = J ]; then
+    timeout 560 bash -c "$(declare -f curves); curves ant 0 480 - ant_parametric16" > runs/ant16.log 2>&1 &
+    timeout 540 python experiments/before_after.py --task ant --label after-tf32 --precision tf32 --n-iters 200 \
+      --run-dir runs/ba_ant_after-tf32 --out experiments/results/before_after/ant_after-tf32.json \
+      --commit ${ORSO_COMMIT:-unknown} > runs/ba_ant_after-tf32.log 2>&1 &
+    timeout 540 bash -c "$(declare -f learn); learn franka_cabinet 400 20 440" > runs/learn_franka_cabinet.log 2>&1 &
+    wait
+    tail -n 60 runs/ant16.log runs/ba_ant_after-tf32.log runs/learn_franka_cabinet.log > "$out/learn_J.txt"
+    cp experiments/results/before_after/ant_after-tf32.json "$out/" 2>/dev/null
+  else
+    timeout 560 bash -c "$(declare -f curves); curves ant 0 480 - ant_parametric16" > runs/ant16.log 2>&1 &
+    for t in allegro_hand shadow_hand; do
+      timeout 540 bash -c "$(declare -f learn); learn $t 600 25 440" > runs/learn_$t.log 2>&1 &
+    done
+    wait
+    tail -n 60 runs/ant16.log runs/learn_allegro_hand.log runs/learn_shadow_hand.log > "$out/learn_K.txt"
+  fi
+  cp experiments/results/curves/ant_parametric16_s0.json "$out/" 2>/dev/null
   ;;
 esac
 ls -la "$out"

@@ -167,6 +167,8 @@ class StockArmBank(ArmBank):
         return self._actions
 
     def process_env_step(self, obs: TensorDict, rewards: torch.Tensor, dones: torch.Tensor, extras: dict) -> None:
+        if self.cfg.reward_scale != 1.0:
+            rewards = rewards * self.cfg.reward_scale
         for k in self.active_arms():
             sl = self.slices[k]
             sub = {"time_outs": extras["time_outs"][sl]} if "time_outs" in extras else {}

@@ -209,7 +209,7 @@ class BatchedArmBank(ArmBank):
         with torch.no_grad():
             i = st.step
             v = st.values.index_select(0, i)[0]
-            r = self._in_rew + self.cfg.gamma * (v * self._in_timeout)  # bootstrap on time-outs, as rsl-rl
+            r = self._in_rew * self.cfg.reward_scale + self.cfg.gamma * (v * self._in_timeout)  # time-outs bootstrap, as rsl-rl
             st.rewards.index_copy_(0, i, r[None])
             st.dones.index_copy_(0, i, self._in_done[None])
             st.step.add_(1)

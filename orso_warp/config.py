@@ -45,6 +45,11 @@ class PPOConfig:
     max_grad_norm: float = 1.0
     schedule: str = "adaptive"
     desired_kl: float = 0.01
+    reward_scale: float = 1.0
+    """Every arm's reward is multiplied by this before PPO sees it (rl_games' ``reward_shaper.scale_value``,
+    0.01 in Isaac Gym's hand and cabinet tasks). rsl-rl clips each update's value change at ``clip_param``
+    in reward units, so a critic cannot follow returns in the hundreds; the candidates, their logged
+    components and the task metric stay in their own units."""
 
     def rsl_rl_cfg(self) -> dict:
         """The rsl-rl 6.x train config dict this dataclass stands for."""
@@ -210,6 +215,8 @@ class OrsoConfig:
             bad(f"learner_precision must be 'fp32' or 'tf32', got {self.learner_precision!r}")
         if self.ppo.num_steps_per_env < 1 or self.ppo.num_mini_batches < 1:
             bad("ppo.num_steps_per_env and ppo.num_mini_batches must be >= 1")
+        if not (self.ppo.reward_scale > 0 and math.isfinite(self.ppo.reward_scale)):
+            bad(f"ppo.reward_scale must be a positive number, got {self.ppo.reward_scale}")
         if self.generator not in ("none", "parametric", "llm"):
             bad(f"generator must be 'none', 'parametric' or 'llm', got {self.generator!r}")
         if self.stop_after_s is not None and not self.stop_after_s > 0:

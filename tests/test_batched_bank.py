@@ -189,6 +189,26 @@ def test_parity_without_normalization_fixed_schedule(monkeypatch):
     _run_parity(2, [_slices((0, 24), (24, 64))] * 3, monkeypatch, cfg)
 
 
+def test_reward_scale_is_what_both_learners_see(monkeypatch):
+    """ppo.reward_scale multiplies the reward each learner stores (the env's reward is left as it is), the
+    same in both banks."""
+    cfg = _cfg(reward_scale=0.01)
+    _run_parity(2, [_slices((0, 24), (24, 64))] * 2, monkeypatch, cfg)
+    stock, batched = _banks(1, cfg)
+    env = _Env(seed=2)
+    obs = env.obs()
+    for bank in (stock, batched):
+        bank.set_allocation(_slices((0, N)))
+    with torch.inference_mode():
+        stock.act(obs), batched.act(obs)
+        obs, rew, dones, _ = env.step(env.actions(), obs)
+        no_time_outs = {"time_outs": torch.zeros_like(dones)}
+        stock.process_env_step(obs, rew, dones, no_time_outs)
+        batched.process_env_step(obs, rew, dones, no_time_outs)
+    torch.testing.assert_close(batched.storage.rewards[0], rew * 0.01)
+    torch.testing.assert_close(stock.learners[0].storage.rewards[0].squeeze(-1), rew * 0.01)
+
+
 def _train_stock_once(stock: StockArmBank, slices) -> None:
     env = _Env(seed=2)
     obs = env.obs()

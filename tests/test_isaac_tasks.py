@@ -302,41 +302,22 @@ def test_franka_fingers_past_the_handle_end_the_episode(env_factory):
 # -- training signal (issue 15) -------------------------------------------------------------------------------
 ISAAC_PPO = {  # Isaac Gym's cfg/train/<Task>PPO.yaml, in rsl-rl's terms (minibatches: its batch / minibatch_size)
     "allegro_hand": {"hidden_dims": (512, 256, 128), "num_steps_per_env": 8, "num_mini_batches": 4,
-                     "num_learning_epochs": 5, "learning_rate": 5e-3, "desired_kl": 0.02},
+                     "num_learning_epochs": 5, "learning_rate": 5e-3, "desired_kl": 0.02, "reward_scale": 0.01},
     "shadow_hand": {"hidden_dims": (512, 512, 256, 128), "num_steps_per_env": 8, "num_mini_batches": 4,
-                    "num_learning_epochs": 5, "learning_rate": 5e-4, "desired_kl": 0.016},
+                    "num_learning_epochs": 5, "learning_rate": 5e-4, "desired_kl": 0.016, "reward_scale": 0.01},
     "franka_cabinet": {"hidden_dims": (256, 128, 64), "num_steps_per_env": 16, "num_mini_batches": 8,
-                       "num_learning_epochs": 8, "learning_rate": 5e-4, "desired_kl": 0.008},
+                       "num_learning_epochs": 8, "learning_rate": 5e-4, "desired_kl": 0.008, "reward_scale": 0.01},
 }  # fmt: skip
 
 
 @pytest.mark.parametrize("name", list(ISAAC_PPO))
 def test_isaac_tasks_train_with_isaac_gyms_ppo_settings(name):
-    """The task's PPO settings reach the run's PPOConfig (they were PPOConfig's defaults before)."""
+    """The task's PPO settings reach the run's PPOConfig (they were PPOConfig's defaults before), Isaac Gym's
+    x 0.01 reward scale among them: rsl-rl's value clipping (0.2 per update) cannot follow the human reward's
+    returns in the hundreds (a goal reached gives 250)."""
     from orso_warp.config import OrsoConfig
 
     task = get_task(name)
     ppo = OrsoConfig(task=name).for_task(task).ppo
     for key, want in ISAAC_PPO[name].items():
         assert getattr(ppo, key) == want, key
-
-
-@pytest.mark.parametrize("name", ["allegro_hand", "shadow_hand", "franka_cabinet"])
-def test_human_reward_is_on_isaac_gyms_training_scale(env_factory, name):
-    """Isaac Gym trains these rewards x 0.01 (rl_games' reward_shaper) with a normalised value; rsl-rl has
-    neither, and its value clipping (0.2 per update) cannot follow returns in the hundreds. The human
-    reward per step stays O(1), a reached goal included (it was 250 before)."""
-    env = env_factory(name, num_envs=4, reward="human")
-    if name != "franka_cabinet":  # a goal reached: the bonus, 2.5 (the cube at rest, as in the success test)
-        for _ in range(16):
-            env.step(zeros_action(env))
-        adr = env.mjm.joint("object").qposadr[0]
-        env.buffers["goal_rot"][0] = env.sim.qpos[0, adr + 3 : adr + 7]
-        _, r, _, _ = env.step(zeros_action(env))
-        assert env.reward_state["goal_reached"].tolist() == [True, False, False, False]
-        assert 2.0 < float(r[0]) < 3.0 and float(r[1:].abs().max()) < 0.5
-    most = 0.0
-    for _, r, _, _ in _random_walk(env, 20):
-        assert torch.isfinite(r).all()
-        most = max(most, float(r.abs().max()))
-    assert most < 0.5

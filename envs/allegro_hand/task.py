@@ -8,8 +8,9 @@ when the cube drops (its centre 0.24 m from the in-hand position) and times out 
 
 PPO settings: Isaac Gym's AllegroHandPPO.yaml (rl_games) where rsl-rl has the knob: MLP 512-256-128,
 horizon 8, 5 epochs, 4 minibatches (its 16384 x 8 / 32768), learning rate 5e-3, adaptive with KL 0.02.
-Its reward_shaper scale_value 0.01 is in the human reward (rsl-rl has no reward scale or value
-normalisation). n_iters: Isaac's max_epochs 5000, at a quarter of its 16384 worlds (a guess at what a
+Its reward_shaper scale_value 0.01 as ``reward_scale`` (the learner sees every candidate's reward x 0.01;
+rsl-rl has no value normalisation, and its value clipping cannot follow returns in the hundreds).
+n_iters: Isaac's max_epochs 5000, at a quarter of its 16384 worlds (a guess at what a
 learning check needs, not a measured curve).
 """
 
@@ -30,7 +31,7 @@ TASK = make_reorientation_task(
         njmax=160,
         n_iters=5000,
         ppo={"num_steps_per_env": 8, "hidden_dims": (512, 256, 128), "num_learning_epochs": 5, "num_mini_batches": 4,
-             "learning_rate": 5e-3, "schedule": "adaptive", "desired_kl": 0.02},  # fmt: skip
+             "learning_rate": 5e-3, "schedule": "adaptive", "desired_kl": 0.02, "reward_scale": 0.01},  # fmt: skip
     ),
     joints_doc="index ffj0-3, middle mfj0-3, ring rfj0-3, thumb thj0-3; index, middle, ring, thumb",
 )

@@ -10,8 +10,9 @@ moves by action x 2 rad/s (fingers: action x 0.2 m/s) and is held by a stiff ser
 
 PPO settings: Isaac Gym's FrankaCabinetPPO.yaml (rl_games) where rsl-rl has the knob: MLP 256-128-64,
 horizon 16, 8 epochs, 8 minibatches (its 4096 x 16 / 8192), learning rate 5e-4, adaptive with KL 0.008,
-1500 iterations (its max_epochs, same 4096 worlds). Its reward_shaper scale_value 0.01 is in the human
-reward (rsl-rl has no reward scale or value normalisation).
+1500 iterations (its max_epochs, same 4096 worlds).
+Its reward_shaper scale_value 0.01 as ``reward_scale`` (the learner sees every candidate's reward x 0.01;
+rsl-rl has no value normalisation, and its value clipping cannot follow returns in the hundreds).
 """
 
 from pathlib import Path
@@ -268,5 +269,5 @@ TASK = Task(
     needs_kinematics=True,
     n_iters=1500,
     ppo={"num_steps_per_env": 16, "hidden_dims": (256, 128, 64), "num_learning_epochs": 8, "num_mini_batches": 8,
-         "learning_rate": 5e-4, "schedule": "adaptive", "desired_kl": 0.008},  # fmt: skip
+         "learning_rate": 5e-4, "schedule": "adaptive", "desired_kl": 0.008, "reward_scale": 0.01},  # fmt: skip
 )

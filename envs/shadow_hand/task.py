@@ -9,8 +9,9 @@ The episode length is Isaac Gym's ShadowHand's in seconds (600 steps at 60 Hz = 
 
 PPO settings: Isaac Gym's ShadowHandPPO.yaml (rl_games) where rsl-rl has the knob: MLP 512-512-256-128,
 horizon 8, 5 epochs, 4 minibatches (its 16384 x 8 / 32768), learning rate 5e-4, adaptive with KL 0.016.
-Its reward_shaper scale_value 0.01 is in the human reward (rsl-rl has no reward scale or value
-normalisation). n_iters: Isaac's max_epochs 5000, at a quarter of its 16384 worlds (a guess).
+Its reward_shaper scale_value 0.01 as ``reward_scale`` (the learner sees every candidate's reward x 0.01;
+rsl-rl has no value normalisation, and its value clipping cannot follow returns in the hundreds).
+n_iters: Isaac's max_epochs 5000, at a quarter of its 16384 worlds (a guess).
 """
 
 from pathlib import Path
@@ -30,7 +31,7 @@ TASK = make_reorientation_task(
         njmax=180,
         n_iters=5000,
         ppo={"num_steps_per_env": 8, "hidden_dims": (512, 512, 256, 128), "num_learning_epochs": 5,
-             "num_mini_batches": 4, "learning_rate": 5e-4, "schedule": "adaptive", "desired_kl": 0.016},  # fmt: skip
+             "num_mini_batches": 4, "learning_rate": 5e-4, "schedule": "adaptive", "desired_kl": 0.016, "reward_scale": 0.01},  # fmt: skip
     ),
     joints_doc="wrist WRJ1 WRJ0, first FFJ3-1, middle MFJ3-1, ring RFJ3-1, little LFJ4-1, thumb THJ4-0; "
     "first, middle, ring, little, thumb",

@@ -1,6 +1,5 @@
 """Human-engineered FrankaCabinet reward (Isaac Gym's): reach the handle, align the gripper, fingers around
-the handle, pull the drawer open, small action cost, bonuses at 0.01 / 0.2 / 0.39 m; times 0.01, the
-reward scale Isaac Gym trains it with (its PPO's reward_shaper scale_value)."""
+the handle, pull the drawer open, small action cost, bonuses at 0.01 / 0.2 / 0.39 m."""
 import torch
 
 
@@ -26,9 +25,7 @@ def compute_reward(state):
     bonus = torch.where(drawer > 0.01, 0.5, 0.0)
     bonus = bonus + torch.where(drawer > 0.2, around_handle_reward, 0.0)
     bonus = bonus + torch.where(drawer > 0.39, 2.0 * around_handle_reward, 0.0)
-    scale = 0.01
-    reward = scale * (reward + bonus)
-    return reward, {"dist": scale * 2.0 * dist_reward, "rot": scale * 0.5 * rot_reward,
-                    "around_handle": scale * 0.25 * around_handle_reward, "open": scale * 7.5 * open_reward,
-                    "finger_dist": scale * 5.0 * finger_dist_reward, "action_penalty": scale * -0.01 * action_penalty,
-                    "bonus": scale * bonus}
+    reward = reward + bonus
+    return reward, {"dist": 2.0 * dist_reward, "rot": 0.5 * rot_reward, "around_handle": 0.25 * around_handle_reward,
+                    "open": 7.5 * open_reward, "finger_dist": 5.0 * finger_dist_reward,
+                    "action_penalty": -0.01 * action_penalty, "bonus": bonus}
