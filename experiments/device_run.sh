@@ -159,7 +159,7 @@ I)
   # Issue 18, alone on the card: the CUDA tests on this tree (the batched bank is now the default), one
   # humanoid iteration profiled, then the whole loop against the env loop alone, K = 1, 8, 16, single and
   # split, fp32 and tf32 learners, 4096 then 8192 worlds (rows print as they finish: a timeout keeps them)
-  timeout 200 python -m pytest -q -x -p no:cacheprovider tests/test_batched_bank.py tests/test_guard_cuda.py \
+  timeout 200 python -m pytest -q -p no:cacheprovider tests/test_batched_bank.py tests/test_guard_cuda.py \
     tests/test_step_graphs.py 2>&1 | tail -25 | tee "$out/gpu_tests.txt"
   timeout 90 python experiments/profile_iteration.py --task humanoid --bank batched 2>&1 | head -45 \
     | tee "$out/profile_batched.txt"
