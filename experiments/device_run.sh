@@ -4,9 +4,9 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
-# full length, for a session with more device time); I, J, K on 2026-12-20.
+# full length, for a session with more device time); I and J on 2026-12-20.
 set -u
 out=${1:?out dir}
 part=${2:?part A, B or C}
@@ -156,22 +156,24 @@ for line in open(sys.argv[1]): r = json.loads(line); print(r['step'], r['env_ste
   cp experiments/results/curves/cartpole_parametric16_s0.json "$out/" 2>/dev/null
   ;;
 I)
-  # Issue 18, alone on the card: the CUDA tests on this tree (the batched bank is now the default), one
-  # humanoid iteration profiled, then the whole loop against the env loop alone, K = 1, 8, 16, single and
-  # split, fp32 and tf32 learners, 4096 then 8192 worlds (rows print as they finish: a timeout keeps them)
+  # Issue 18, alone on the card: the CUDA tests on this tree (the batched bank is now the default), with
+  # PROFILE=1 one humanoid iteration profiled, then the whole loop against the env loop alone, K = 1, 8, 16,
+  # single and split at 4096 worlds, split at 8192, fp32 and tf32 learners (rows print as they finish: a
+  # timeout keeps them). Trainings stop by time (stop_after_s): n_iters is an upper bound.
   timeout 200 python -m pytest -q -p no:cacheprovider tests/test_batched_bank.py tests/test_guard_cuda.py \
     tests/test_step_graphs.py 2>&1 | tail -25 | tee "$out/gpu_tests.txt"
-  timeout 90 python experiments/profile_iteration.py --task humanoid --bank batched 2>&1 | head -45 \
-    | tee "$out/profile_batched.txt"
+  [ -n "${PROFILE:-}" ] && timeout 90 python experiments/profile_iteration.py --task humanoid --bank batched 2>&1 \
+    | head -45 | tee "$out/profile_batched.txt"
   timeout ${BENCH_TIMEOUT:-200} python experiments/bench_train.py --worlds 4096 --ks 1 8 16 --precisions fp32 tf32 \
     --steps 3 --warmup 2 2>&1 | grep -v Warning | tee "$out/bench_train.txt"
   timeout ${BENCH_TIMEOUT:-140} python experiments/bench_train.py --worlds 8192 --ks 1 8 16 --modes split --no-stock \
     --precisions fp32 tf32 --steps 3 --warmup 2 2>&1 | grep -v Warning | tail -n +3 | tee -a "$out/bench_train.txt"
   ;;
-J|K)
-  # Learning, several jobs sharing the card (curves, not timings). J: ant's parametric-16 curves (issue 14;
-  # resumed by K), the human-reward ant with TF32 learners against the committed fp32 curve (issue 18),
-  # franka with Isaac Gym's PPO settings and reward scale (issue 15). K: the ant curves on, and both hands.
+J)
+  # Learning, four jobs sharing the card (curves, not timings): the three Isaac tasks' human rewards with
+  # Isaac Gym's PPO settings and reward scale (issue 15), and the human-reward ant with TF32 learners
+  # against the committed fp32 curve (issue 18). Each prints its per-step utility, learning rate and
+  # episode length.
   mkdir -p runs experiments/results/before_after
   learn() {  # task n_iters iters_per_step stop_s: a human-reward training, its per-step utility and lr
     python -c "import json, sys
@@ -185,24 +187,16 @@ for line in open(f'runs/learn_{t}/history.jsonl'):
     print(r['step'], r['env_steps'], r['utility'], {k: v.get('learning_rate') for k, v in r['losses'].items()},
           {k: round(v.get('episode_length', 0), 1) for k, v in r['components'].items()})" "$@"
   }
-  if [ "$part" = J ]; then
-    timeout 560 bash -c "$(declare -f curves); curves ant 0 480 - ant_parametric16" > runs/ant16.log 2>&1 &
-    timeout 540 python experiments/before_after.py --task ant --label after-tf32 --precision tf32 --n-iters 200 \
-      --run-dir runs/ba_ant_after-tf32 --out experiments/results/before_after/ant_after-tf32.json \
-      --commit ${ORSO_COMMIT:-unknown} > runs/ba_ant_after-tf32.log 2>&1 &
-    timeout 540 bash -c "$(declare -f learn); learn franka_cabinet 400 20 440" > runs/learn_franka_cabinet.log 2>&1 &
-    wait
-    tail -n 60 runs/ant16.log runs/ba_ant_after-tf32.log runs/learn_franka_cabinet.log > "$out/learn_J.txt"
-    cp experiments/results/before_after/ant_after-tf32.json "$out/" 2>/dev/null
-  else
-    timeout 560 bash -c "$(declare -f curves); curves ant 0 480 - ant_parametric16" > runs/ant16.log 2>&1 &
-    for t in allegro_hand shadow_hand; do
-      timeout 540 bash -c "$(declare -f learn); learn $t 600 25 440" > runs/learn_$t.log 2>&1 &
-    done
-    wait
-    tail -n 60 runs/ant16.log runs/learn_allegro_hand.log runs/learn_shadow_hand.log > "$out/learn_K.txt"
-  fi
-  cp experiments/results/curves/ant_parametric16_s0.json "$out/" 2>/dev/null
+  timeout 540 python experiments/before_after.py --task ant --label after-tf32 --precision tf32 --n-iters 200 \
+    --run-dir runs/ba_ant_after-tf32 --out experiments/results/before_after/ant_after-tf32.json \
+    --commit ${ORSO_COMMIT:-unknown} > runs/ba_ant_after-tf32.log 2>&1 &
+  timeout 540 bash -c "$(declare -f learn); learn franka_cabinet 1500 20 450" > runs/learn_franka_cabinet.log 2>&1 &
+  for t in allegro_hand shadow_hand; do
+    timeout 540 bash -c "$(declare -f learn); learn $t 2000 25 450" > runs/learn_$t.log 2>&1 &
+  done
+  wait
+  tail -n 45 runs/ba_ant_after-tf32.log runs/learn_*.log > "$out/learn_J.txt"
+  cp experiments/results/before_after/ant_after-tf32.json "$out/" 2>/dev/null
   ;;
 esac
 ls -la "$out"
