@@ -156,12 +156,11 @@ for line in open(sys.argv[1]): r = json.loads(line); print(r['step'], r['env_ste
   cp experiments/results/curves/cartpole_parametric16_s0.json "$out/" 2>/dev/null
   ;;
 I)
-  # Issue 18, alone on the card: the CUDA tests on this tree (the batched bank is now the default), with
-  # PROFILE=1 one humanoid iteration profiled, then the whole loop against the env loop alone, K = 1, 8, 16,
-  # single and split at 4096 worlds, split at 8192, fp32 and tf32 learners (rows print as they finish: a
-  # timeout keeps them). Trainings stop by time (stop_after_s): n_iters is an upper bound.
-  timeout 200 python -m pytest -q -p no:cacheprovider tests/test_batched_bank.py tests/test_guard_cuda.py \
-    tests/test_step_graphs.py 2>&1 | tail -25 | tee "$out/gpu_tests.txt"
+  # Issue 18, alone on the card: with TESTS=1 the CUDA tests (J runs them too), with PROFILE=1 one humanoid
+  # iteration profiled, then the whole loop against the env loop alone, K = 1, 8, 16, single and split at
+  # 4096 worlds, split at 8192, fp32 and tf32 learners (rows print as they finish: a timeout keeps them).
+  [ -n "${TESTS:-}" ] && timeout 200 python -m pytest -q -p no:cacheprovider tests/test_batched_bank.py \
+    tests/test_guard_cuda.py tests/test_step_graphs.py 2>&1 | tail -25 | tee "$out/gpu_tests.txt"
   [ -n "${PROFILE:-}" ] && timeout 90 python experiments/profile_iteration.py --task humanoid --bank batched 2>&1 \
     | head -45 | tee "$out/profile_batched.txt"
   timeout ${BENCH_TIMEOUT:-200} python experiments/bench_train.py --worlds 4096 --ks 1 8 16 --precisions fp32 tf32 \
@@ -173,7 +172,8 @@ J)
   # Learning, four jobs sharing the card (curves, not timings): the three Isaac tasks' human rewards with
   # Isaac Gym's PPO settings and reward scale (issue 15), and the human-reward ant with TF32 learners
   # against the committed fp32 curve (issue 18). Each prints its per-step utility, learning rate and
-  # episode length.
+  # episode length; they stop by time (stop_after_s), n_iters is an upper bound. Meanwhile the CUDA tests
+  # on this tree (the batched bank is now the default).
   mkdir -p runs experiments/results/before_after
   learn() {  # task n_iters iters_per_step stop_s: a human-reward training, its per-step utility and lr
     python -c "import json, sys
@@ -194,6 +194,8 @@ for line in open(f'runs/learn_{t}/history.jsonl'):
   for t in allegro_hand shadow_hand; do
     timeout 540 bash -c "$(declare -f learn); learn $t 2000 25 450" > runs/learn_$t.log 2>&1 &
   done
+  timeout 300 python -m pytest -q -p no:cacheprovider tests/test_batched_bank.py tests/test_guard_cuda.py \
+    tests/test_step_graphs.py 2>&1 | tail -25 > "$out/gpu_tests.txt"
   wait
   tail -n 45 runs/ba_ant_after-tf32.log runs/learn_*.log > "$out/learn_J.txt"
   cp experiments/results/before_after/ant_after-tf32.json "$out/" 2>/dev/null
