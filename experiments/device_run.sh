@@ -187,12 +187,13 @@ for line in open(f'runs/learn_{t}/history.jsonl'):
     print(r['step'], r['env_steps'], r['utility'], {k: v.get('learning_rate') for k, v in r['losses'].items()},
           {k: round(v.get('episode_length', 0), 1) for k, v in r['components'].items()})" "$@"
   }
-  timeout 540 python experiments/before_after.py --task ant --label after-tf32 --precision tf32 --n-iters 200 \
-    --run-dir runs/ba_ant_after-tf32 --out experiments/results/before_after/ant_after-tf32.json \
-    --commit ${ORSO_COMMIT:-unknown} > runs/ba_ant_after-tf32.log 2>&1 &
-  timeout 540 bash -c "$(declare -f learn); learn franka_cabinet 1500 20 450" > runs/learn_franka_cabinet.log 2>&1 &
+  stop=${LEARN_STOP:-450}; limit=$((stop + 90))  # a shorter device call: LEARN_STOP=250
+  ba="experiments/before_after.py --task ant --label after-tf32 --precision tf32 --n-iters 200 \
+      --run-dir runs/ba_ant_after-tf32 --out experiments/results/before_after/ant_after-tf32.json --commit ${ORSO_COMMIT:-unknown}"
+  (timeout $limit python $ba > runs/ba_ant_after-tf32.log 2>&1 || python $ba --collect-only >> runs/ba_ant_after-tf32.log 2>&1) &
+  timeout $limit bash -c "$(declare -f learn); learn franka_cabinet 1500 20 $stop" > runs/learn_franka_cabinet.log 2>&1 &
   for t in allegro_hand shadow_hand; do
-    timeout 540 bash -c "$(declare -f learn); learn $t 2000 25 450" > runs/learn_$t.log 2>&1 &
+    timeout $limit bash -c "$(declare -f learn); learn $t 2000 25 $stop" > runs/learn_$t.log 2>&1 &
   done
   timeout 300 python -m pytest -q -p no:cacheprovider tests/test_batched_bank.py tests/test_guard_cuda.py \
     tests/test_step_graphs.py 2>&1 | tail -25 > "$out/gpu_tests.txt"
