@@ -175,30 +175,32 @@ J)
   # episode length; they stop by time (stop_after_s), n_iters is an upper bound. Meanwhile the CUDA tests
   # on this tree (the batched bank is now the default).
   mkdir -p runs experiments/results/before_after
-  learn() {  # task n_iters iters_per_step stop_s: a human-reward training, its per-step utility and lr
-    python -c "import json, sys
+  learn() {  # task n_iters iters_per_step stop_s limit_s: a human-reward training (killed at limit_s), then
+    # its per-step utility, learning rate and episode length, read from the run's history (kept when killed)
+    timeout "$5" python -c "import sys
 from orso_warp.orso import Orso, OrsoConfig
 t, n, m, stop = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
 s = Orso(OrsoConfig(task=t, baseline='human', n_iters=n, budget=1, iters_per_step=m, progress=False, stop_after_s=stop,
                     run_dir=f'runs/learn_{t}', record_episodes=0)).run()
-print(t, {k: s.get(k) for k in ('task_score', 'task_score_max', 'env_steps', 'wall_time_s', 'message')})
-for line in open(f'runs/learn_{t}/history.jsonl'):
+print(t, {k: s.get(k) for k in ('task_score', 'task_score_max', 'env_steps', 'wall_time_s', 'message')})" "$@"
+    python -c "import json, sys
+for line in open(f'runs/learn_{sys.argv[1]}/history.jsonl'):
     r = json.loads(line)
     print(r['step'], r['env_steps'], r['utility'], {k: v.get('learning_rate') for k, v in r['losses'].items()},
-          {k: round(v.get('episode_length', 0), 1) for k, v in r['components'].items()})" "$@"
+          {k: round(v.get('episode_length', 0), 1) for k, v in r['components'].items()})" "$1"
   }
   stop=${LEARN_STOP:-450}; limit=$((stop + 90))  # a shorter device call: LEARN_STOP=250
   ba="experiments/before_after.py --task ant --label after-tf32 --precision tf32 --n-iters 200 \
       --run-dir runs/ba_ant_after-tf32 --out experiments/results/before_after/ant_after-tf32.json --commit ${ORSO_COMMIT:-unknown}"
   (timeout $limit python $ba > runs/ba_ant_after-tf32.log 2>&1 || python $ba --collect-only >> runs/ba_ant_after-tf32.log 2>&1) &
-  timeout $limit bash -c "$(declare -f learn); learn franka_cabinet 1500 20 $stop" > runs/learn_franka_cabinet.log 2>&1 &
+  bash -c "$(declare -f learn); learn franka_cabinet 1500 20 $stop $limit" > runs/learn_franka_cabinet.log 2>&1 &
   for t in allegro_hand shadow_hand; do
-    timeout $limit bash -c "$(declare -f learn); learn $t 2000 25 $stop" > runs/learn_$t.log 2>&1 &
+    bash -c "$(declare -f learn); learn $t 2000 25 $stop $limit" > runs/learn_$t.log 2>&1 &
   done
   timeout 300 python -m pytest -q -p no:cacheprovider tests/test_batched_bank.py tests/test_guard_cuda.py \
     tests/test_step_graphs.py 2>&1 | tail -25 > "$out/gpu_tests.txt"
   wait
-  tail -n 45 runs/ba_ant_after-tf32.log runs/learn_*.log > "$out/learn_J.txt"
+  tail -n 45 runs/ba_ant_after-tf32.log runs/learn_*.log | grep -v "nefc overflow\|To disable the print" > "$out/learn_J.txt"
   cp experiments/results/before_after/ant_after-tf32.json "$out/" 2>/dev/null
   ;;
 esac
