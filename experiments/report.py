@@ -244,13 +244,13 @@ def before_after_report(results: Path, plot_dir: Path, docs: Path) -> str:
         by_task[json.loads(path.read_text())["task"]].append(json.loads(path.read_text()))
     lines = ["## Before / after: the human reward's learning curve on two versions of the code", "",
              "`experiments/before_after.py` trains the task's human reward alone (`--baseline human`, batched bank "
-             "unless named) on whichever tree is on PYTHONPATH; *before* is the tree before issue 21's changes "
+             "with fp32 learners unless named) on whichever tree is on PYTHONPATH; *before* is the tree before issue 21's changes "
              "(commit dab63b1: joint order, projected gravity, the metric over every stable control step), *after* "
              "the commit named in each file. The curve is each selection step's utility (m/s toward the target). "
              "The runs shared the card with each other (learning curves, not timings) and were cut at a time box, "
              "so they are compared at the largest env-step count every run of the task reached. Before the change "
              "the metric averaged finished episodes only, so early points of the two are not the same measure.", "",
-             "| task | run | commit | bank | env steps reached | utility at the task's common env steps (mean of "
+             "| task | run | commit | learners | env steps reached | utility at the task's common env steps (mean of "
              "the last 3 steps up to there) | utility at the run's last steps (same mean) |",
              "|---|---|---|---|---|---|---|"]
     for task, runs in sorted(by_task.items()):
@@ -260,8 +260,9 @@ def before_after_report(results: Path, plot_dir: Path, docs: Path) -> str:
             steps, util = np.array([c[0] for c in r["curve"]]), np.array([np.nan if c[1] is None else c[1]
                                                                           for c in r["curve"]])
             upto = util[steps <= common]
-            ax.plot(steps / 1e6, util, label=f"{r['label']} ({r['commit']}, {r['bank']})")
-            lines.append(f"| {task} | {r['label']} | {r['commit']} | {r['bank']} | {steps[-1] / 1e6:.1f} M "
+            learner = r["bank"] + (", tf32" if r.get("learner_precision", "fp32") == "tf32" else "")
+            ax.plot(steps / 1e6, util, label=f"{r['label']} ({r['commit']}, {learner})")
+            lines.append(f"| {task} | {r['label']} | {r['commit']} | {learner} | {steps[-1] / 1e6:.1f} M "
                          f"(of {r['n_iters'] * r['num_envs'] * 24 / 1e6:.1f} M) | {np.nanmean(upto[-3:]):.3g} at "
                          f"{common / 1e6:.1f} M | {np.nanmean(util[-3:]):.3g} |")
         ax.axvline(common / 1e6, color="gray", lw=0.8, ls=":")
