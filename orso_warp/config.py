@@ -157,7 +157,7 @@ class OrsoConfig:
     learner_precision: Literal["fp32", "tf32"] = "fp32"
     """fp32 matmuls of the learners (policy inference, PPO update) on CUDA: fp32 = full precision, as rsl-rl
     runs; tf32 = TensorFloat-32 tensor cores (10-bit mantissa products, fp32 sums). The physics and the
-    rewards are never affected. docs/benchmarks.md has both's speed and learning curves."""
+    rewards are never affected. docs/benchmarks.md has the ant's learning curve with each."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     seed: int = 0
     run_dir: str | None = None
