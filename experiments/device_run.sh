@@ -126,7 +126,7 @@ G)
   # before/after curves (200 iterations) side by side.
   timeout 210 python experiments/bench_sim.py --tasks ballbalance allegro_hand shadow_hand franka_cabinet \
     --worlds 4096 --steps 200 2>&1 | tee "$out/bench_sim_new.txt"
-  timeout 100 python experiments/bench_train.py --ks 8 --steps 3 --warmup 1 --cases one one_batched split_batched \
+  timeout 100 python experiments/bench_train.py --worlds 4096 --ks 1 8 --modes split --steps 3 --warmup 1 \
     2>&1 | tee "$out/bench_train.txt"
   BA_ITERS=200 BA_TIMEOUT=200 LEARN_TIMEOUT=200 bash "$0" "$out" E
   ;;
