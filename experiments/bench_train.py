@@ -29,6 +29,7 @@ import argparse
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -38,6 +39,8 @@ from orso_warp.arms import PPOConfig
 from orso_warp.generate import generate_candidates
 from orso_warp.orso import Orso, OrsoConfig
 from orso_warp.task import get_task
+
+ENV_ALONE = "env loop alone"
 
 
 def sync(run: Orso) -> None:
@@ -61,20 +64,8 @@ def timed(run: Orso, fn, steps: int, warmup: int) -> tuple[float, list[float]]:
     return own_steps * run.world_size / max(seconds), [own_steps / s for s in seconds]
 
 
-def time_case(cfg: OrsoConfig, steps: int, warmup: int) -> tuple[float, list[float]]:
-    """The whole loop: env-steps/s of ``steps`` selection steps (TensorBoard logging off: host-side I/O only)."""
-    run = Orso(cfg)
-    run.log.iteration = lambda *args, **kwargs: None
-    try:
-        return timed(run, run.selection_step, steps, warmup)
-    finally:
-        run.close()
-
-
-def time_env_alone(cfg: OrsoConfig, steps: int, warmup: int) -> tuple[float, list[float]]:
-    """The env loop alone on the same env: one "iteration" = num_steps_per_env steps of uniform random actions."""
-    run = Orso(cfg)
-    run.log.iteration = lambda *args, **kwargs: None
+def env_loop_alone(run: Orso) -> Callable[[], None]:
+    """One "iteration" of the env alone on the run's env: num_steps_per_env steps of uniform random actions."""
     run.selection_step()  # the run's slot allocation and reward slots, as the loop steps the env
     env, T = run.env, run.cfg.ppo.num_steps_per_env
     actions = torch.empty(env.num_envs, env.num_actions, device=run.device)
@@ -85,8 +76,16 @@ def time_env_alone(cfg: OrsoConfig, steps: int, warmup: int) -> tuple[float, lis
                 env.step(actions.uniform_(-1.0, 1.0))
         run.total_env_steps += env.num_envs * T * run.world_size
 
+    return iteration
+
+
+def time_case(cfg: OrsoConfig, steps: int, warmup: int, env_alone: bool = False) -> tuple[float, list[float]]:
+    """Env-steps/s of ``steps`` selection steps of the whole loop, or with ``env_alone`` of the env loop alone
+    on the same run's env (TensorBoard logging off: host-side I/O only)."""
+    run = Orso(cfg)
+    run.log.iteration = lambda *args, **kwargs: None
     try:
-        return timed(run, iteration, steps, warmup)
+        return timed(run, env_loop_alone(run) if env_alone else run.selection_step, steps, warmup)
     finally:
         run.close()
 
@@ -143,36 +142,37 @@ def main() -> None:
     for worlds in args.worlds:
         alone = None
 
-        def case(name: str, k: int, learner: str, fn, c: OrsoConfig, warmup: int, worlds: int = worlds) -> None:
+        def case(name: str, k: int, learner: str, c: OrsoConfig, warmup: int, worlds: int = worlds) -> None:
             """Time one case and print its row at once (a failure is printed, the other cases still run)."""
             nonlocal alone
+            env_alone = name == ENV_ALONE
             try:
-                rate, per_rank = fn(c, args.steps, warmup)
+                rate, per_rank = time_case(c, args.steps, warmup, env_alone)
             except Exception as e:  # noqa: BLE001 - a benchmark reports what broke and goes on
                 say(f"| {name} | {k} | {worlds} | {learner} | failed: {type(e).__name__}: {e} | - | - |", flush=True)
                 return
-            if fn is time_env_alone:
+            if env_alone:
                 alone = rate
-            ratio = f"**{rate / alone:.2f}**" if alone and fn is not time_env_alone else "-"
+            ratio = f"**{rate / alone:.2f}**" if alone and not env_alone else "-"
             ranks = ", ".join(f"{r / 1e3:.1f} k" for r in per_rank)
             say(f"| {name} | {k} | {worlds} | {learner} | {rate / 1e3:.1f} k | {ratio} | {ranks} |", flush=True)
 
-        case("env loop alone", 0, "-", time_env_alone, cfg(worlds, baseline="human"), args.warmup)
+        case(ENV_ALONE, 0, "-", cfg(worlds, baseline="human"), args.warmup)
         if not args.no_stock:
-            case("one learner", 1, "stock fp32", time_case, cfg(worlds, baseline="human", bank="stock"), args.warmup)
+            case("one learner", 1, "stock fp32", cfg(worlds, baseline="human", bank="stock"), args.warmup)
         for k in args.ks:  # both precisions of a case side by side
             for precision in args.precisions:
                 learner = f"batched {precision}"
                 if k == 1:
-                    case("one learner", 1, learner, time_case,
+                    case("one learner", 1, learner,
                          cfg(worlds, baseline="human", learner_precision=precision), args.warmup)
                     continue
                 if "single" in args.modes:  # every arm's first step (its env-step capture) in the warm-up
-                    case("ORSO single", k, learner, time_case,
+                    case("ORSO single", k, learner,
                          cfg(worlds, candidates=subset(k), selector="round_robin", learner_precision=precision),
                          args.warmup + k)
                 if "split" in args.modes:
-                    case("ORSO split", k, learner, time_case,
+                    case("ORSO split", k, learner,
                          cfg(worlds, candidates=subset(k), mode="split", num_blocks=k, selector="round_robin",
                              learner_precision=precision), args.warmup)
     say(f"(all cases: {time.perf_counter() - t_start:.0f} s)")

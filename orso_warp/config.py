@@ -320,5 +320,4 @@ def resumed_config(stored: OrsoConfig, overrides: dict[str, Any]) -> OrsoConfig:
 
 
 __all__ = ["RESUME_SAFE", "CurvesConfig", "LLMConfig", "OrsoConfig", "PPOConfig", "config_diff", "env_world_size",
-           "resumed_config",
-           "unsafe_changes"]
+           "resumed_config", "unsafe_changes"]
