@@ -4,9 +4,9 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
-# full length, for a session with more device time); I and J on 2026-12-20.
+# full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I.
 set -u
 out=${1:?out dir}
 part=${2:?part A, B or C}
@@ -202,6 +202,14 @@ for line in open(f'runs/learn_{sys.argv[1]}/history.jsonl'):
   wait
   tail -n 45 runs/ba_ant_after-tf32.log runs/learn_*.log | grep -v "nefc overflow\|To disable the print" > "$out/learn_J.txt"
   cp experiments/results/before_after/ant_after-tf32.json "$out/" 2>/dev/null
+  ;;
+K)
+  # Issue 14: ant's parametric-16 curves (18 arms x 500 iterations, ~9 min of GPU alone), part F's ant half at
+  # full length. Run it twice back to back on the same warm machine: the second call resumes the run folder
+  # (runs/ on the device) and finishes; each call returns the curve file as far as it got.
+  timeout 585 bash -c "$(declare -f curves); curves ant 0 ${CURVES_STOP:-540} - ant_parametric16" 2>&1 | tail -3 \
+    | tee -a "$out/curves_ant_param.txt"
+  cp experiments/results/curves/ant_parametric16_s0.json "$out/" 2>/dev/null
   ;;
 esac
 ls -la "$out"
