@@ -12,6 +12,7 @@ and times whole selection steps (one PPO iteration each) after warm-up. Issue 18
 
     python experiments/bench_train.py                      # humanoid, 4096 and 8192 worlds, K = 1, 8, 16
     python experiments/bench_train.py --precisions fp32 tf32 --worlds 4096
+    python experiments/bench_train.py --worlds 4096 --ks 1 8 --blocks-per-arm 4 16 32 --no-stock   # block shapes
     python experiments/bench_train.py --task cartpole --worlds 256 --ks 1 4 --steps 2   # CPU smoke
     torchrun --nproc-per-node 4 experiments/bench_train.py --task ant   # one run over 4 GPUs (--worlds each)
 
@@ -26,6 +27,7 @@ steps over the slowest rank's time), and of each rank.
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import tempfile
 import time
@@ -34,7 +36,7 @@ from pathlib import Path
 
 import torch
 
-from orso_warp import distributed
+from orso_warp import batched_bank, distributed
 from orso_warp.arms import PPOConfig
 from orso_warp.generate import generate_candidates
 from orso_warp.orso import Orso, OrsoConfig
@@ -96,8 +98,10 @@ def main() -> None:
     p.add_argument("--worlds", type=int, nargs="+", default=[4096, 8192], help="worlds (per rank under torchrun)")
     p.add_argument("--ks", type=int, nargs="+", default=[1, 8, 16], help="arms; K = 1 is the one-learner case")
     p.add_argument("--modes", nargs="+", default=["single", "split"], choices=("single", "split"))
-    p.add_argument("--precisions", nargs="+", default=["fp32"], choices=("fp32", "tf32"),
+    p.add_argument("--precisions", nargs="+", default=["tf32"], choices=("fp32", "tf32"),
                    help="learner matmul precision of the batched cases (OrsoConfig.learner_precision)")
+    p.add_argument("--blocks-per-arm", type=int, nargs="+", default=[batched_bank.BLOCKS_PER_ARM],
+                   help="the batched bank's blocks per arm (its matmuls' shapes: rows per block ~ N / (blocks x K))")
     p.add_argument("--no-stock", action="store_true", help="skip the one-stock-learner reference case")
     p.add_argument("--steps", type=int, default=4, help="timed selection steps (one PPO iteration each)")
     p.add_argument("--warmup", type=int, default=2)
@@ -160,21 +164,21 @@ def main() -> None:
         case(ENV_ALONE, 0, "-", cfg(worlds, baseline="human"), args.warmup)
         if not args.no_stock:
             case("one learner", 1, "stock fp32", cfg(worlds, baseline="human", bank="stock"), args.warmup)
-        for k in args.ks:  # both precisions of a case side by side
-            for precision in args.precisions:
-                learner = f"batched {precision}"
-                if k == 1:
-                    case("one learner", 1, learner,
-                         cfg(worlds, baseline="human", learner_precision=precision), args.warmup)
-                    continue
-                if "single" in args.modes:  # every arm's first step (its env-step capture) in the warm-up
-                    case("ORSO single", k, learner,
-                         cfg(worlds, candidates=subset(k), selector="round_robin", learner_precision=precision),
-                         args.warmup + k)
-                if "split" in args.modes:
-                    case("ORSO split", k, learner,
-                         cfg(worlds, candidates=subset(k), mode="split", num_blocks=k, selector="round_robin",
-                             learner_precision=precision), args.warmup)
+        for k, precision, blocks in itertools.product(args.ks, args.precisions, args.blocks_per_arm):
+            batched_bank.BLOCKS_PER_ARM = blocks  # read when each case builds its bank
+            learner = f"batched {precision}" + (f", {blocks} blocks/arm" if len(args.blocks_per_arm) > 1 else "")
+            if k == 1:
+                case("one learner", 1, learner,
+                     cfg(worlds, baseline="human", learner_precision=precision), args.warmup)
+                continue
+            if "single" in args.modes:  # every arm's first step (its env-step capture) in the warm-up
+                case("ORSO single", k, learner,
+                     cfg(worlds, candidates=subset(k), selector="round_robin", learner_precision=precision),
+                     args.warmup + k)
+            if "split" in args.modes:
+                case("ORSO split", k, learner,
+                     cfg(worlds, candidates=subset(k), mode="split", num_blocks=k, selector="round_robin",
+                         learner_precision=precision), args.warmup)
     say(f"(all cases: {time.perf_counter() - t_start:.0f} s)")
 
 

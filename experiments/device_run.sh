@@ -4,9 +4,10 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
-# full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I.
+# full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
+# (block shapes, profile) and M (AllegroHand's long learning check) for the next session.
 set -u
 out=${1:?out dir}
 part=${2:?part A, B or C}
@@ -40,6 +41,20 @@ else:
 print(task, seed, "iterations", r["iterations_done"], "/", r["n_iters"], "complete", r["complete"],
       "wall", r["wall_time_s"])
 EOF
+}
+learn() {  # task n_iters iters_per_step stop_s limit_s: a human-reward training (killed at limit_s), then
+  # its per-step utility, learning rate and episode length, read from the run's history (kept when killed)
+  timeout "$5" python -c "import sys
+from orso_warp.orso import Orso, OrsoConfig
+t, n, m, stop = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
+s = Orso(OrsoConfig(task=t, baseline='human', n_iters=n, budget=1, iters_per_step=m, progress=False, stop_after_s=stop,
+                  run_dir=f'runs/learn_{t}', record_episodes=0)).run()
+print(t, {k: s.get(k) for k in ('task_score', 'task_score_max', 'env_steps', 'wall_time_s', 'message')})" "$@"
+  python -c "import json, sys
+for line in open(f'runs/learn_{sys.argv[1]}/history.jsonl'):
+  r = json.loads(line)
+  print(r['step'], r['env_steps'], r['utility'], {k: v.get('learning_rate') for k, v in r['losses'].items()},
+        {k: round(v.get('episode_length', 0), 1) for k, v in r['components'].items()})" "$1"
 }
 card | tee "$out/card_$part.txt"
 case "$part" in
@@ -161,7 +176,7 @@ I)
   # 4096 worlds, split at 8192, fp32 and tf32 learners (rows print as they finish: a timeout keeps them).
   [ -n "${TESTS:-}" ] && timeout 200 python -m pytest -q -p no:cacheprovider tests/test_batched_bank.py \
     tests/test_guard_cuda.py tests/test_step_graphs.py 2>&1 | tail -25 | tee "$out/gpu_tests.txt"
-  [ -n "${PROFILE:-}" ] && timeout 90 python experiments/profile_iteration.py --task humanoid --bank batched 2>&1 \
+  [ -n "${PROFILE:-}" ] && timeout 150 python experiments/profile_iteration.py --task humanoid --bank batched 2>&1 \
     | head -45 | tee "$out/profile_batched.txt"
   timeout ${BENCH_TIMEOUT:-200} python experiments/bench_train.py --worlds 4096 --ks 1 8 16 --precisions fp32 tf32 \
     --steps 3 --warmup 2 2>&1 | grep -v Warning | tee "$out/bench_train.txt"
@@ -175,20 +190,6 @@ J)
   # episode length; they stop by time (stop_after_s), n_iters is an upper bound. Meanwhile the CUDA tests
   # on this tree (the batched bank is now the default).
   mkdir -p runs experiments/results/before_after
-  learn() {  # task n_iters iters_per_step stop_s limit_s: a human-reward training (killed at limit_s), then
-    # its per-step utility, learning rate and episode length, read from the run's history (kept when killed)
-    timeout "$5" python -c "import sys
-from orso_warp.orso import Orso, OrsoConfig
-t, n, m, stop = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
-s = Orso(OrsoConfig(task=t, baseline='human', n_iters=n, budget=1, iters_per_step=m, progress=False, stop_after_s=stop,
-                    run_dir=f'runs/learn_{t}', record_episodes=0)).run()
-print(t, {k: s.get(k) for k in ('task_score', 'task_score_max', 'env_steps', 'wall_time_s', 'message')})" "$@"
-    python -c "import json, sys
-for line in open(f'runs/learn_{sys.argv[1]}/history.jsonl'):
-    r = json.loads(line)
-    print(r['step'], r['env_steps'], r['utility'], {k: v.get('learning_rate') for k, v in r['losses'].items()},
-          {k: round(v.get('episode_length', 0), 1) for k, v in r['components'].items()})" "$1"
-  }
   stop=${LEARN_STOP:-450}; limit=$((stop + 90))  # a shorter device call: LEARN_STOP=250
   ba="experiments/before_after.py --task ant --label after-tf32 --precision tf32 --n-iters 200 \
       --run-dir runs/ba_ant_after-tf32 --out experiments/results/before_after/ant_after-tf32.json --commit ${ORSO_COMMIT:-unknown}"
@@ -202,6 +203,21 @@ for line in open(f'runs/learn_{sys.argv[1]}/history.jsonl'):
   wait
   tail -n 45 runs/ba_ant_after-tf32.log runs/learn_*.log | grep -v "nefc overflow\|To disable the print" > "$out/learn_J.txt"
   cp experiments/results/before_after/ant_after-tf32.json "$out/" 2>/dev/null
+  ;;
+L)
+  # Issue 18, alone on the card: the batched bank's block shapes (rows per block ~ N / (blocks x K)), then the
+  # profile of one humanoid iteration (150 s: kernel compilation comes first on a fresh machine)
+  timeout 230 python experiments/bench_train.py --worlds 4096 --ks 1 8 --blocks-per-arm 4 16 32 --no-stock \
+    --steps 3 --warmup 2 2>&1 | grep -v Warning | tee "$out/bench_blocks.txt"
+  timeout 150 python experiments/profile_iteration.py --task humanoid --bank batched --precision tf32 2>&1 \
+    | head -45 | tee "$out/profile_batched.txt"
+  ;;
+M)
+  # Issue 15: AllegroHand's human reward alone on the card for a whole call (Isaac Gym trains it for 5000
+  # iterations of 16384 x 8 steps; 17 M env steps shared with three jobs reached no goal on 2026-12-20)
+  mkdir -p runs
+  bash -c "$(declare -f learn); learn allegro_hand 5000 25 ${LEARN_STOP:-520} 580" 2>&1 \
+    | grep -v "nefc overflow\|To disable the print" | tail -n 60 | tee "$out/learn_allegro.txt"
   ;;
 K)
   # Issue 14: ant's parametric-16 curves (18 arms x 500 iterations, ~9 min of GPU alone), part F's ant half at

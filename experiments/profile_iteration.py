@@ -45,7 +45,7 @@ def main() -> None:
     ap.add_argument("--mode", default="single", choices=("single", "split"))
     ap.add_argument("--k", type=int, default=8, help="arms (the shipped set's first k candidates)")
     ap.add_argument("--warmup", type=int, default=3, help="selection steps before the profiled one")
-    ap.add_argument("--precision", default="fp32", choices=("fp32", "tf32"), help="OrsoConfig.learner_precision")
+    ap.add_argument("--precision", default="tf32", choices=("fp32", "tf32"), help="OrsoConfig.learner_precision")
     ap.add_argument("--trace", default=None)
     args = ap.parse_args()
     cfg = OrsoConfig(task=args.task, num_envs=args.num_envs, bank=args.bank, mode=args.mode,

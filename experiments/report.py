@@ -87,7 +87,8 @@ def seconds_per_env_step(task: str, device: str, results: Path, first: CurveSet)
     return rec["wall_time_s"] / steps, "the curve run's own rate (no live single-mode run on this card)"
 
 
-def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path, results: Path) -> str:
+def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path, results: Path) -> tuple[str, str]:
+    """The group's section, and its row of the summary table (``SUMMARY_HEADER``)."""
     task, set_name, device = key
     sets = [cs for _, cs in entries]
     first = sets[0]
@@ -115,7 +116,7 @@ def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path, results: 
     # Score vs env steps, every method, replayed; plus the two references trained alone.
     fig, ax = plt.subplots(figsize=(9, 5))
     table, raw_table, ratio_rows = [], [], []
-    by_method = {}
+    by_method, at_b, to_level = {}, {}, {}
     for m in METHODS:
         runs = replays(sets, m, max(BUDGETS), seeds)
         by_method[m] = runs
@@ -127,6 +128,7 @@ def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path, results: 
         cells, raw_cells = [], []
         for b in BUDGETS:
             raw = np.array([on_grid(r, np.array([b * full]))[0] for _, r in runs])
+            at_b[m, b] = mean_ci(raw)
             col = np.array([normalised(np.array([v]), cs)[0] for (cs, _), v in zip(runs, raw)])
             mu, h = mean_ci(col)
             cells.append(f"{mu:.2f} ± {h:.2f}")
@@ -173,6 +175,7 @@ def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path, results: 
         reached_m, reached_n = np.isfinite(s_m).mean(), np.isfinite(s_n).mean()
         med_m, med_n = np.median(s_m), np.median(s_n)
         ratio = med_n / med_m if math.isfinite(med_m) and math.isfinite(med_n) else math.nan
+        to_level[m], to_level["naive"] = (med_m / full, reached_m), (med_n / full, reached_n)
         ratio_rows.append(f"| {m} | {med_m / full:.2f} ({reached_m:.0%}) | {med_n / full:.2f} ({reached_n:.0%}) | "
                           f"{ratio:.2f} |")
     lines += ["Env steps until the picked arm reaches the human reward's final score, median in full "
@@ -183,9 +186,11 @@ def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path, results: 
     picks = defaultdict(int)
     for _, r in by_method["d3rb"]:
         picks[r.picked["eval"]] += 1
-    rows = []
+    rows, near_human = [], 0
     for k, name in enumerate(first.names):
         finals = np.array([final_score(list(cs.cs[k])) for cs in sets])
+        if name not in (first.record["human"], first.record["sparse"]):
+            near_human += bool(np.mean(finals) >= np.mean(human) - 0.1 * abs(np.mean(human)))
         mu, h = mean_ci(finals) if len(finals) > 1 else (float(finals[0]), math.nan)
         pick = picks.get(name, 0) / max(1, len(by_method["d3rb"]))
         rows.append((mu, f"| {name} | {mu:.4g}" + ("" if math.isnan(h) else f" ± {h:.2g}") + f" | {pick:.0%} |"))
@@ -205,7 +210,33 @@ def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path, results: 
     if late:
         lines += ["Trainings that lost a good score again before n_iters (PPO unlearning; the final-evaluation rule "
                   "scores the policy the arm ends with): " + "; ".join(late) + ".", ""]
-    return "\n".join(lines)
+
+    def steps(m: str) -> str:
+        med, reached = to_level[m]
+        return f"{med:.2f} ({reached:.0%})" if math.isfinite(med) else f"not within B = {max(BUDGETS)} ({reached:.0%})"
+
+    b = max(BUDGETS)
+    n, d = to_level["naive"][0], to_level["d3rb"][0]  # inf: not within B, so more than B
+    if math.isfinite(n) and math.isfinite(d):
+        ratio_text = f"{n / d:.2f}"
+    elif math.isfinite(d):
+        ratio_text = f"> {b / d:.2f}"
+    elif math.isfinite(n):
+        ratio_text = f"< {n / b:.2f}"
+    else:
+        ratio_text = "-"
+    summary = (f"| {task} | {set_name} | {len(sets)} | {np.mean(human):.4g} | {np.mean(sparse):.4g} | "
+               f"{at_b['d3rb', b][0]:.4g} | {at_b['naive', b][0]:.4g} | {steps('d3rb')} | {steps('naive')} | "
+               f"{ratio_text} | {near_human} of {len(first.names) - 2} |")
+    return "\n".join(lines), summary
+
+
+SUMMARY_HEADER = [
+    "| task | set | curve seeds | human reward alone | task metric alone | D3RB at B = 5 | naive at B = 5 | "
+    "D3RB: env steps to human level | naive: env steps to human level | naive / D3RB | candidates within 10% of "
+    "the human reward |",
+    "|---|---|---|---|---|---|---|---|---|---|---|",
+]
 
 
 def live_report(results: Path) -> str:
@@ -296,8 +327,23 @@ def main(argv: list[str] | None = None) -> None:
              "live runs below check that replay and the real loop agree.", ""]
     if not groups:
         parts += ["No complete curve set is committed yet: see `orso-warp curves` and docs/benchmarks.md.", ""]
+    sections, summary = [], []
     for key, entries in sorted(groups.items()):
-        parts.append(group_report(key, entries, args.seeds, plot_dir, args.docs, args.results))
+        text, row = group_report(key, entries, args.seeds, plot_dir, args.docs, args.results)
+        sections.append(text)
+        summary.append(row)
+    if summary:
+        parts += ["## The paper's claim on these sets", "",
+                  "ORSO's claim (D3RB reaches the human reward's level in under half the env steps of naive "
+                  "selection) holds on a set where naive / D3RB >= 2 below. Env steps in full trainings (n_iters x "
+                  "worlds x rollout), median over replays, with the share of replays that get there within B = 5; "
+                  "scores are the picked arm's task score, mean over replays. The last column counts the set's "
+                  "candidates (the human and the task-metric references aside) whose final score is within 10% "
+                  "of the human reward's: where most candidates are good rewards, spreading compute over them "
+                  "costs more than it finds. Each set's section below has the curves, the CIs and the other "
+                  "selectors.", ""]
+        parts += SUMMARY_HEADER + summary + [""]
+    parts += sections
     parts.append(live_report(args.results))
     parts.append(before_after_report(args.results, plot_dir, args.docs))
     (args.docs / "results.md").write_text("\n".join(parts))

@@ -154,10 +154,11 @@ class OrsoConfig:
     bank: Literal["stock", "batched"] = "batched"
     """batched: the K learners as one stacked computation, CUDA-graphed (batched_bank.py; equal to stock
     rsl-rl in the parity tests). stock: one unmodified rsl-rl PPO per arm (the reference)."""
-    learner_precision: Literal["fp32", "tf32"] = "fp32"
-    """fp32 matmuls of the learners (policy inference, PPO update) on CUDA: fp32 = full precision, as rsl-rl
-    runs; tf32 = TensorFloat-32 tensor cores (10-bit mantissa products, fp32 sums). The physics and the
-    rewards are never affected. docs/benchmarks.md has the ant's learning curve with each."""
+    learner_precision: Literal["fp32", "tf32"] = "tf32"
+    """fp32 matmuls of the learners (policy inference, PPO update) on CUDA: tf32 = TensorFloat-32 tensor
+    cores (10-bit mantissa products, fp32 sums), 5-25% faster whole loops; fp32 = full precision, as rsl-rl
+    runs by default (the reference). The physics and the rewards are never affected; on CPU both are fp32.
+    docs/benchmarks.md has the speed of each and the ant's learning curve with each."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     seed: int = 0
     run_dir: str | None = None

@@ -69,6 +69,7 @@ def result(run) -> dict:
         "env_steps_per_iter": per_arm * cfg.ppo.num_steps_per_env,
         "seed": cfg.seed,
         "ppo": cfg.ppo.to_dict(),
+        "learner_precision": cfg.learner_precision,  # files without it: fp32 (before tf32 became the default)
         "human": HUMAN,
         "sparse": SPARSE,
         "complete": run.total_env_steps >= run.budget_env_steps,

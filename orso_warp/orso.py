@@ -160,8 +160,9 @@ class Orso:
         if cfg.bank == "batched":
             from orso_warp.batched_bank import BatchedArmBank
 
+            # single mode: one arm holds the batch at a time, so the bank's blocks need no padding
             return BatchedArmBank(self.K, obs, self.env.num_actions, cfg.ppo, self.device,
-                                  precision=cfg.learner_precision)
+                                  precision=cfg.learner_precision, max_active_arms=self.slots_blocks)
         return StockArmBank(self.K, obs, self.env.num_actions, cfg.ppo, self.device, precision=cfg.learner_precision)
 
     def _make_selector(self) -> Selector:

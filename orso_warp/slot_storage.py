@@ -20,8 +20,12 @@ class SlotRolloutStorage:
     """Rollout buffers (``obs``, ``actions``, ``rewards``, ... (num_steps, num_envs, ...)) and block indices."""
 
     def __init__(self, num_arms: int, num_envs: int, num_steps: int, obs_dim: dict[str, int], shared_obs: bool,
-                 num_actions: int, num_mini_batches: int, device: torch.device, blocks_per_arm: int = 4):
+                 num_actions: int, num_mini_batches: int, device: torch.device, blocks_per_arm: int = 4,
+                 max_active_arms: int | None = None):
         K, N, T, A, nm = num_arms, num_envs, num_steps, num_actions, num_mini_batches
+        m = K if max_active_arms is None else max(1, min(K, max_active_arms))
+        self.max_active_arms = m
+        """At most this many arms hold slots at once (ORSO's single mode: 1); it sizes the padding."""
         self.num_arms, self.num_envs, self.num_steps, self.num_mini_batches = K, N, T, nm
         self.device = dev = device
         z = lambda *shape: torch.zeros(*shape, device=dev)  # noqa: E731
@@ -34,13 +38,17 @@ class SlotRolloutStorage:
         self.step = torch.zeros(1, dtype=torch.long, device=dev)
         """The cursor (a device tensor: graph replays advance it)."""
 
-        # Block layout: static block counts, contents rewritten by set_allocation
+        # Block layout: static block counts, contents rewritten by set_allocation. Each of the m arms with
+        # slots rounds its rows up to whole blocks, and sum_k ceil(x_k) <= ceil(sum_k x_k) + m - 1, so m - 1
+        # blocks of padding cover every allocation (none when one arm holds the batch: padded rows are
+        # computed and masked, so each one is wasted work in every pass).
         bpa = max(1, blocks_per_arm)
         self.rollout_block = max(1, math.ceil(N / (bpa * K)))
-        self.num_rollout_blocks = math.ceil(N / self.rollout_block) + K
+        self.num_rollout_blocks = math.ceil(N / self.rollout_block) + m - 1
         mb_max = math.ceil(T * N / nm)  # the largest minibatch: one arm holding every slot
         self.update_block = max(1, math.ceil(mb_max / (bpa * K)))
-        self.num_update_blocks = math.ceil(mb_max / self.update_block) + K
+        # m arms' largest minibatches sum to at most ceil(T*n_k/nm) summed <= mb_max + m - 1 rows
+        self.num_update_blocks = math.ceil((mb_max + m - 1) / self.update_block) + m - 1
         nbr, br, nbu, bu = self.num_rollout_blocks, self.rollout_block, self.num_update_blocks, self.update_block
         li = dict(dtype=torch.long, device=dev)
         self.r_arm = torch.zeros(nbr, **li)
@@ -83,6 +91,10 @@ class SlotRolloutStorage:
         u_mask = torch.zeros(self.num_update_blocks, bu)
         arm_n, arm_start = torch.zeros(K, dtype=torch.long), torch.zeros(K, dtype=torch.long)
         mb_lo, mb_size = torch.zeros(K, nm, dtype=torch.long), torch.zeros(K, nm, dtype=torch.long)
+        holders = sum(sl is not None for sl in slices)
+        if holders > self.max_active_arms:
+            raise ValueError(f"{holders} arms hold slots, but this storage was built for at most "
+                             f"{self.max_active_arms} at once (max_active_arms)")
         rb = ub = 0
         for k, sl in enumerate(slices):
             if sl is None:

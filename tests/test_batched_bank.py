@@ -10,6 +10,8 @@ rates, clipping, Adam) is computed independently by each side and compared.
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 from conftest import HostRoundTrips
@@ -18,6 +20,7 @@ from tensordict import TensorDict
 
 from orso_warp.arms import PPOConfig, StockArmBank
 from orso_warp.batched_bank import BatchedArmBank
+from orso_warp.slot_storage import SlotRolloutStorage
 
 N, D, A = 64, 5, 3
 RTOL, ATOL = 1e-5, 1e-6
@@ -66,11 +69,12 @@ def _force_stock(stock: StockArmBank) -> dict:
 
 
 def _banks(num_arms: int, cfg: PPOConfig, seed: int = 0, device: str = "cpu", graphs: bool = False,
-           precision: str = "fp32"):
+           precision: str = "fp32", max_active_arms: int | None = None):
     torch.manual_seed(seed)
     obs = TensorDict({"policy": torch.zeros(N, D, device=device)}, batch_size=[N], device=device)
     stock = StockArmBank(num_arms, obs, A, cfg, device)
-    batched = BatchedArmBank(num_arms, obs, A, cfg, device, use_cuda_graphs=graphs, precision=precision)
+    batched = BatchedArmBank(num_arms, obs, A, cfg, device, use_cuda_graphs=graphs, precision=precision,
+                             max_active_arms=max_active_arms)
     for k in range(num_arms):
         batched.load_arm_state_dict(k, stock.arm_state_dict(k))
     return stock, batched
@@ -119,10 +123,11 @@ def _replay(perms: dict[int, torch.Tensor]):
 
 
 def _run_parity(
-    num_arms: int, allocations: list[list[slice | None]], monkeypatch, cfg: PPOConfig | None = None, device="cpu"
+    num_arms: int, allocations: list[list[slice | None]], monkeypatch, cfg: PPOConfig | None = None, device="cpu",
+    max_active_arms: int | None = None,
 ):
     cfg = cfg or _cfg()
-    stock, batched = _banks(num_arms, cfg, device=device)
+    stock, batched = _banks(num_arms, cfg, device=device, max_active_arms=max_active_arms)
     forced = _force_stock(stock)
     env = _Env(seed=1, device=device)
     obs = env.obs()
@@ -175,6 +180,41 @@ def test_parity_allocation_changes(monkeypatch):
         _slices((0, 10), (10, 32), (32, 64)),
     ]
     _run_parity(3, allocations, monkeypatch)
+
+
+def test_parity_single_mode_blocks_without_padding(monkeypatch):
+    """ORSO's single mode (one arm holds the batch at a time) builds the bank with max_active_arms=1: its
+    blocks carry no padding rows, and the arms it moves the batch between still learn as stock rsl-rl."""
+    cfg = _cfg(num_mini_batches=3)  # 64 slots x 8 steps / 3: minibatches of 170 and 171 rows
+    allocations = [_slices((0, N), None, None), _slices(None, (0, N), None), _slices((0, N), None, None),
+                   _slices(None, None, (0, N))]
+    _, batched = _run_parity(3, allocations, monkeypatch, cfg, max_active_arms=1)
+    st, T = batched.storage, cfg.num_steps_per_env
+    assert st.num_rollout_blocks == math.ceil(N / st.rollout_block)  # every block a slot's row
+    assert st.num_update_blocks == math.ceil(math.ceil(N * T / 3) / st.update_block)
+    split = SlotRolloutStorage(3, N, T, {"actor": D, "critic": D}, True, A, 3, torch.device("cpu"))
+    assert split.num_rollout_blocks == st.num_rollout_blocks + 2  # three arms with slots: two blocks of padding
+    with pytest.raises(ValueError, match="at most 1 at once"):
+        batched.set_allocation(_slices((0, 32), (32, N), None))
+
+
+def test_block_padding_covers_every_allocation_of_m_arms():
+    """m - 1 padding blocks suffice for any m arms with slots (the storage asserts it while laying out)."""
+    gen = torch.Generator().manual_seed(0)
+    for K, m, nm, n_envs, T in ((3, 3, 3, 64, 8), (5, 2, 4, 97, 5), (8, 8, 4, 130, 3), (4, 1, 2, 33, 7)):
+        st = SlotRolloutStorage(K, n_envs, T, {"actor": D, "critic": D}, True, A, nm, torch.device("cpu"),
+                                max_active_arms=m)
+        for _ in range(50):
+            holders = torch.randperm(K, generator=gen)[: int(torch.randint(1, m + 1, (1,), generator=gen))]
+            cuts = sorted(torch.randperm(n_envs - 1, generator=gen)[: len(holders) - 1].add(1).tolist())
+            bounds = [0, *cuts, n_envs]
+            slices: list[slice | None] = [None] * K
+            for j, k in enumerate(holders.tolist()):
+                slices[k] = slice(bounds[j], bounds[j + 1])
+            if min(b - a for a, b in zip(bounds, bounds[1:], strict=False)) * T < nm:
+                continue
+            st.set_allocation(slices)
+            assert int(st.u_mask.sum()) == sum(int(st.arm_mb_size[k].max()) for k in holders.tolist())
 
 
 def test_parity_uneven_minibatches(monkeypatch):

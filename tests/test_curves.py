@@ -34,6 +34,7 @@ def test_curves_of_a_set_are_measured_resumably(tmp_path):
     assert set(record["curves"]) == {"fast_cart", "human", "task_metric"}
     assert record["human"] == "human" and record["sparse"] == "task_metric"
     assert record["num_envs"] == 16 and record["env_steps_per_iter"] == 16 * 8
+    assert record["learner_precision"] == "tf32"  # the default (a no-op on CPU), recorded with the curves
     for name, c in record["curves"].items():
         assert len(c["cs"]) == 5 and c["quarantined"] is None, name
         assert all(v is None or v >= 0 for v in c["cs"])  # steps upright per episode
@@ -122,6 +123,7 @@ def test_report_builds_results_page_from_curve_files(tmp_path):
     page = (docs / "results.md").read_text()
     assert "## toy: shipped set, 2 curve seed(s), CPU test" in page
     assert "| d3rb |" in page and "naive / ORSO" in page and "| slow_best |" in page
+    assert "## The paper's claim on these sets" in page and "| toy | shipped | 2 |" in page  # the summary row
     assert (docs / "results" / "toy_shipped.png").is_file()
     assert "No live runs are committed yet" in page
     assert "the curve run's own rate" in page  # the wall-clock axis, without a live single-mode run
