@@ -4,10 +4,10 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
-# (block shapes, profile) and M (AllegroHand's long learning check) for the next session.
+# (block shapes, profile), M (AllegroHand's long learning check) and N (humanoid curves) for the next session.
 set -u
 out=${1:?out dir}
 part=${2:?part A, B or C}
@@ -219,11 +219,20 @@ M)
   bash -c "$(declare -f learn); learn allegro_hand 5000 25 ${LEARN_STOP:-520} 580" 2>&1 \
     | grep -v "nefc overflow\|To disable the print" | tail -n 60 | tee "$out/learn_allegro.txt"
   ;;
+N)
+  # Issue 14: humanoid's shipped curves, seed 0 (8 arms x 1000 iterations x 4096 worlds, ~2x the ant's cost per
+  # step: about two calls). As K: repeat on the same warm machine until "complete True" (CURVES_STOP=400 last)
+  timeout 585 bash -c "$(declare -f curves); curves humanoid 0 ${CURVES_STOP:-480}" 2>&1 | tail -3 \
+    | tee -a "$out/curves_humanoid.txt"
+  cp experiments/results/curves/humanoid_shipped_s0.json "$out/" 2>/dev/null
+  ;;
 K)
   # Issue 14: ant's parametric-16 curves (18 arms x 500 iterations, ~9 min of GPU alone), part F's ant half at
   # full length. Run it twice back to back on the same warm machine: the second call resumes the run folder
-  # (runs/ on the device) and finishes; each call returns the curve file as far as it got.
-  timeout 585 bash -c "$(declare -f curves); curves ant 0 ${CURVES_STOP:-540} - ant_parametric16" 2>&1 | tail -3 \
+  # (runs/ on the device) and finishes; each call returns the curve file as far as it got. The run's clock
+  # starts after start-up (~60 s of kernel compilation on a fresh machine): at 540 s the 585 s box killed the
+  # first call on 2026-12-20 before its clean stop (it resumed from the last selection step all the same).
+  timeout 585 bash -c "$(declare -f curves); curves ant 0 ${CURVES_STOP:-480} - ant_parametric16" 2>&1 | tail -3 \
     | tee -a "$out/curves_ant_param.txt"
   cp experiments/results/curves/ant_parametric16_s0.json "$out/" 2>/dev/null
   ;;
