@@ -47,7 +47,7 @@ class SlotRolloutStorage:
         self.num_rollout_blocks = math.ceil(N / self.rollout_block) + m - 1
         mb_max = math.ceil(T * N / nm)  # the largest minibatch: one arm holding every slot
         self.update_block = max(1, math.ceil(mb_max / (bpa * K)))
-        # m arms' largest minibatches sum to at most ceil(T*n_k/nm) summed <= mb_max + m - 1 rows
+        # the m arms' largest minibatches, ceil(T * n_k / nm) rows each, sum to at most mb_max + m - 1 rows
         self.num_update_blocks = math.ceil((mb_max + m - 1) / self.update_block) + m - 1
         nbr, br, nbu, bu = self.num_rollout_blocks, self.rollout_block, self.num_update_blocks, self.update_block
         li = dict(dtype=torch.long, device=dev)
