@@ -206,11 +206,12 @@ J)
   ;;
 L)
   # Issue 18, alone on the card: the batched bank's block shapes (rows per block ~ N / (blocks x K)), then the
-  # profile of one humanoid iteration (150 s: kernel compilation comes first on a fresh machine)
+  # profile of one humanoid iteration and of the env alone (150 s: kernel compilation comes first on a fresh
+  # machine)
   timeout 230 python experiments/bench_train.py --worlds 4096 --ks 1 8 --blocks-per-arm 4 16 32 --no-stock \
     --steps 3 --warmup 2 2>&1 | grep -v Warning | tee "$out/bench_blocks.txt"
   timeout 150 python experiments/profile_iteration.py --task humanoid --bank batched --precision tf32 2>&1 \
-    | head -45 | tee "$out/profile_batched.txt"
+    | head -60 | tee "$out/profile_batched.txt"
   ;;
 M)
   # Issue 15: AllegroHand's human reward alone on the card for a whole call (Isaac Gym trains it for 5000

@@ -9,6 +9,9 @@ reward, resets), ``process_env_step`` (storage), ``compute_returns`` (GAE), ``up
 ``host_stats`` (the one transfer per iteration) -- and one selection step is profiled after warm-up.
 Prints each range's wall time (CPU side, which includes waiting on the GPU where the host syncs) and
 the GPU kernel time attributed to it, and the top kernels; ``--trace FILE`` writes a Chrome trace.
+Then, as the reference of bench_train.py's ratio, the same number of env steps alone (uniform random
+actions, no learner) under the profiler: the env's GPU time in the loop against alone tells whether the
+whole loop's gap to the env loop is the learner's work or the physics under the policy's actions.
 """
 
 from __future__ import annotations
@@ -68,23 +71,43 @@ def main() -> None:
         torch.cuda.synchronize()
     wall = time.perf_counter() - t0
     events = prof.key_averages()
+    T = cfg.ppo.num_steps_per_env
     print(f"{args.task} {args.bank} {args.precision} {args.mode} K={run.K} {args.num_envs} worlds on {torch.cuda.get_device_name()}: "
-          f"one iteration {wall * 1e3:.1f} ms ({cfg.num_envs * cfg.ppo.num_steps_per_env / wall / 1e3:.0f} k env-steps/s)")
+          f"one iteration {wall * 1e3:.1f} ms ({cfg.num_envs * T / wall / 1e3:.0f} k env-steps/s)")
     print("| range | calls | wall ms (CPU side) | share | GPU ms |")
     print("|---|---|---|---|---|")
     for label in RANGES:
-        # A range appears twice: its CPU-side event and its GPU-side span (the kernels it launched), whose
-        # device time is the GPU ms (reading the first match alone gave ~0 GPU ms on 2026-12-19).
-        same = [e for e in events if e.key == label]
-        if not same:
-            continue
-        cpu_ms = max(e.cpu_time_total for e in same) / 1e3
-        gpu_ms = max(max(e.device_time_total, e.self_device_time_total) for e in same) / 1e3
-        print(f"| {label} | {same[0].count} | {cpu_ms:.1f} | {cpu_ms / (wall * 1e3):.0%} | {gpu_ms:.1f} |")
+        print_range(events, label, wall)
     print(events.table(sort_by="self_device_time_total", row_limit=15))
     if args.trace:
         prof.export_chrome_trace(args.trace)
+
+    actions = torch.empty(run.env.num_envs, run.env.num_actions, device=run.device)
+    torch.cuda.synchronize()
+    t0 = time.perf_counter()
+    with profile(activities=[ProfilerActivity.CPU, ProfilerActivity.CUDA]) as prof:
+        with torch.inference_mode():
+            for _ in range(T):
+                run.env.step(actions.uniform_(-1.0, 1.0))  # the wrapped step: its range is env.step
+        torch.cuda.synchronize()
+    wall = time.perf_counter() - t0
+    print(f"\nthe env alone, {T} steps of uniform random actions (bench_train.py's reference): {wall * 1e3:.1f} ms")
+    print("| range | calls | wall ms (CPU side) | share | GPU ms |")
+    print("|---|---|---|---|---|")
+    print_range(prof.key_averages(), "env.step", wall)
     run.close()
+
+
+def print_range(events, label: str, wall: float) -> None:
+    """One row: a range's CPU-side wall time and the GPU time of the kernels it launched."""
+    # A range appears twice: its CPU-side event and its GPU-side span (the kernels it launched), whose
+    # device time is the GPU ms (reading the first match alone gave ~0 GPU ms on 2026-12-19).
+    same = [e for e in events if e.key == label]
+    if not same:
+        return
+    cpu_ms = max(e.cpu_time_total for e in same) / 1e3
+    gpu_ms = max(max(e.device_time_total, e.self_device_time_total) for e in same) / 1e3
+    print(f"| {label} | {same[0].count} | {cpu_ms:.1f} | {cpu_ms / (wall * 1e3):.0%} | {gpu_ms:.1f} |")
 
 
 if __name__ == "__main__":
