@@ -36,7 +36,7 @@ from pathlib import Path
 
 import torch
 
-from orso_warp import batched_bank, distributed
+from orso_warp import distributed, slot_storage
 from orso_warp.arms import PPOConfig
 from orso_warp.generate import generate_candidates
 from orso_warp.orso import Orso, OrsoConfig
@@ -100,7 +100,7 @@ def main() -> None:
     p.add_argument("--modes", nargs="+", default=["single", "split"], choices=("single", "split"))
     p.add_argument("--precisions", nargs="+", default=["tf32"], choices=("fp32", "tf32"),
                    help="learner matmul precision of the batched cases (OrsoConfig.learner_precision)")
-    p.add_argument("--blocks-per-arm", type=int, nargs="+", default=[batched_bank.BLOCKS_PER_ARM],
+    p.add_argument("--blocks-per-arm", type=int, nargs="+", default=[slot_storage.BLOCKS_PER_ARM],
                    help="the batched bank's blocks per arm (its matmuls' shapes: rows per block ~ N / (blocks x K))")
     p.add_argument("--no-stock", action="store_true", help="skip the one-stock-learner reference case")
     p.add_argument("--steps", type=int, default=4, help="timed selection steps (one PPO iteration each)")
@@ -165,7 +165,7 @@ def main() -> None:
         if not args.no_stock:
             case("one learner", 1, "stock fp32", cfg(worlds, baseline="human", bank="stock"), args.warmup)
         for k, precision, blocks in itertools.product(args.ks, args.precisions, args.blocks_per_arm):
-            batched_bank.BLOCKS_PER_ARM = blocks  # read when each case builds its bank
+            slot_storage.BLOCKS_PER_ARM = blocks  # read when each case builds its bank
             learner = f"batched {precision}" + (f", {blocks} blocks/arm" if len(args.blocks_per_arm) > 1 else "")
             if k == 1:
                 case("one learner", 1, learner,

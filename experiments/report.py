@@ -128,11 +128,10 @@ def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path, results: 
         cells, raw_cells = [], []
         for b in BUDGETS:
             raw = np.array([on_grid(r, np.array([b * full]))[0] for _, r in runs])
-            at_b[m, b] = mean_ci(raw)
             col = np.array([normalised(np.array([v]), cs)[0] for (cs, _), v in zip(runs, raw)])
             mu, h = mean_ci(col)
             cells.append(f"{mu:.2f} ± {h:.2f}")
-            mu, h = mean_ci(raw)
+            at_b[m, b] = mu, h = mean_ci(raw)
             raw_cells.append(f"{mu:.4g} ± {h:.2g}")
         table.append(f"| {m} | " + " | ".join(cells) + " |")
         raw_table.append(f"| {m} | " + " | ".join(raw_cells) + " |")
@@ -232,7 +231,8 @@ def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path, results: 
 
 
 SUMMARY_HEADER = [
-    "| task | set | curve seeds | human reward alone | task metric alone | D3RB at B = 5 | naive at B = 5 | "
+    f"| task | set | curve seeds | human reward alone | task metric alone | D3RB at B = {max(BUDGETS)} | naive at "
+    f"B = {max(BUDGETS)} | "
     "D3RB: env steps to human level | naive: env steps to human level | naive / D3RB | candidates within 10% of "
     "the human reward |",
     "|---|---|---|---|---|---|---|---|---|---|---|",
@@ -336,7 +336,7 @@ def main(argv: list[str] | None = None) -> None:
         parts += ["## The paper's claim on these sets", "",
                   "ORSO's claim (D3RB reaches the human reward's level in under half the env steps of naive "
                   "selection) holds on a set where naive / D3RB >= 2 below. Env steps in full trainings (n_iters x "
-                  "worlds x rollout), median over replays, with the share of replays that get there within B = 5; "
+                  f"worlds x rollout), median over replays, with the share of replays that get there within B = {max(BUDGETS)}; "
                   "scores are the picked arm's task score, mean over replays. The last column counts the set's "
                   "candidates (the human and the task-metric references aside) whose final score is within 10% "
                   "of the human reward's: where most candidates are good rewards, spreading compute over them "

@@ -27,10 +27,6 @@ from orso_warp.slot_storage import SlotRolloutStorage
 from orso_warp.stacked_models import StackedActorCritic, log_prob
 from orso_warp.stacked_ppo import StackedPPO
 
-BLOCKS_PER_ARM = 4
-"""Blocks per arm of the block layout (slot_storage.py): rows per block ~ num_envs / (blocks x K), the shape
-of every batched matmul. ``experiments/bench_train.py --blocks-per-arm`` times other values."""
-
 
 class BatchedArmBank(ArmBank):
     """K rsl-rl PPO learners run as batched tensor ops over arm-blocked slots; see the module docstring.
@@ -56,8 +52,7 @@ class BatchedArmBank(ArmBank):
         self.permutation_fn: Callable[[int, int], torch.Tensor] | None = None
         self.models = StackedActorCritic(num_arms, obs, num_actions, cfg, dev)
         self.storage = SlotRolloutStorage(num_arms, N, self.num_steps, self.models.obs_dim, self.models.shared_obs,
-                                          num_actions, cfg.num_mini_batches, dev, blocks_per_arm or BLOCKS_PER_ARM,
-                                          max_active_arms)
+                                          num_actions, cfg.num_mini_batches, dev, blocks_per_arm, max_active_arms)
         self.ppo = StackedPPO(self.models, self.storage, cfg)
         self.slices: list[slice | None] = [None] * num_arms
         self._host_step = 0

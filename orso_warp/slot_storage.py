@@ -15,13 +15,17 @@ import math
 
 import torch
 
+BLOCKS_PER_ARM = 4
+"""Blocks per arm of the block layout: rows per block ~ num_envs / (blocks x K), the shape of every batched
+matmul. ``experiments/bench_train.py --blocks-per-arm`` times other values."""
+
 
 class SlotRolloutStorage:
     """Rollout buffers (``obs``, ``actions``, ``rewards``, ... (num_steps, num_envs, ...)) and block indices."""
 
     def __init__(self, num_arms: int, num_envs: int, num_steps: int, obs_dim: dict[str, int], shared_obs: bool,
-                 num_actions: int, num_mini_batches: int, device: torch.device, blocks_per_arm: int = 4,
-                 max_active_arms: int | None = None):
+                 num_actions: int, num_mini_batches: int, device: torch.device,
+                 blocks_per_arm: int | None = None, max_active_arms: int | None = None):
         K, N, T, A, nm = num_arms, num_envs, num_steps, num_actions, num_mini_batches
         m = K if max_active_arms is None else max(1, min(K, max_active_arms))
         self.max_active_arms = m
@@ -42,7 +46,7 @@ class SlotRolloutStorage:
         # slots rounds its rows up to whole blocks, and sum_k ceil(x_k) <= ceil(sum_k x_k) + m - 1, so m - 1
         # blocks of padding cover every allocation (none when one arm holds the batch: padded rows are
         # computed and masked, so each one is wasted work in every pass).
-        bpa = max(1, blocks_per_arm)
+        bpa = max(1, blocks_per_arm or BLOCKS_PER_ARM)  # read here, so bench_train can set the module's value
         self.rollout_block = max(1, math.ceil(N / (bpa * K)))
         self.num_rollout_blocks = math.ceil(N / self.rollout_block) + m - 1
         mb_max = math.ceil(T * N / nm)  # the largest minibatch: one arm holding every slot
@@ -171,4 +175,4 @@ class SlotRolloutStorage:
         return torch.where(mask, idx, 0), mask.float()
 
 
-__all__ = ["SlotRolloutStorage"]
+__all__ = ["BLOCKS_PER_ARM", "SlotRolloutStorage"]
