@@ -210,8 +210,8 @@ L)
   # machine)
   timeout 230 python experiments/bench_train.py --worlds 4096 --ks 1 8 --blocks-per-arm 4 16 32 --no-stock \
     --steps 3 --warmup 2 2>&1 | grep -v Warning | tee "$out/bench_blocks.txt"
-  timeout 150 python experiments/profile_iteration.py --task humanoid --bank batched --precision tf32 2>&1 \
-    | head -60 | tee "$out/profile_batched.txt"
+  timeout 200 python experiments/profile_iteration.py --task humanoid --bank batched --precision tf32 2>&1 \
+    | grep -v "Warning\|profiler_st" | head -90 | tee "$out/profile_batched.txt"
   ;;
 M)
   # Issue 15: AllegroHand's human reward alone on the card for a whole call (Isaac Gym trains it for 5000

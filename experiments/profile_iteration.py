@@ -7,8 +7,12 @@ The loop's parts are wrapped (from here, not in the library: the hot loop stays 
 ``record_function`` ranges -- ``act`` (policy inference and sampling), ``env.step`` (physics, task,
 reward, resets), ``process_env_step`` (storage), ``compute_returns`` (GAE), ``update`` (PPO epochs),
 ``host_stats`` (the one transfer per iteration) -- and one selection step is profiled after warm-up.
-Prints each range's wall time (CPU side, which includes waiting on the GPU where the host syncs) and
-the GPU kernel time attributed to it, and the top kernels; ``--trace FILE`` writes a Chrome trace.
+First, without the profiler, CUDA events recorded around each range on the stream give the GPU
+timeline of ``--iters`` selection steps: each range's share, and the rest of the timeline (the
+collector's per-step sums, small copies, and the GPU idle while the host does Python between ranges).
+Then, under the profiler, each range's wall time (CPU side, which includes waiting on the GPU where the
+host syncs), the GPU kernel time attributed to it, and the top kernels; ``--trace FILE`` writes a
+Chrome trace.
 Then, as the reference of bench_train.py's ratio, the same number of env steps alone (uniform random
 actions, no learner) under the profiler: the env's GPU time in the loop against alone tells whether the
 whole loop's gap to the env loop is the learner's work or the physics under the policy's actions.
@@ -49,6 +53,7 @@ def main() -> None:
     ap.add_argument("--k", type=int, default=8, help="arms (the shipped set's first k candidates)")
     ap.add_argument("--warmup", type=int, default=3, help="selection steps before the profiled one")
     ap.add_argument("--precision", default="tf32", choices=("fp32", "tf32"), help="OrsoConfig.learner_precision")
+    ap.add_argument("--iters", type=int, default=3, help="selection steps on the CUDA-event timeline")
     ap.add_argument("--trace", default=None)
     args = ap.parse_args()
     cfg = OrsoConfig(task=args.task, num_envs=args.num_envs, bank=args.bank, mode=args.mode,
@@ -59,10 +64,36 @@ def main() -> None:
     run.log.iteration = lambda *a, **k: None  # TensorBoard I/O is not the loop's
     for _ in range(args.warmup):
         run.selection_step()
-    for obj, name, label in ((run.bank, "act", "act"), (run.env, "step", "env.step"),
-                             (run.bank, "process_env_step", "process_env_step"),
-                             (run.bank, "compute_returns", "compute_returns"), (run.bank, "update", "update"),
-                             (run.collector, "host_stats", "host_stats")):
+    T = cfg.ppo.num_steps_per_env
+    head = (f"{args.task} {args.bank} {args.precision} {args.mode} K={run.K} {args.num_envs} worlds on "
+            f"{torch.cuda.get_device_name()}")
+    timeline = Timeline()
+    targets = ((run.bank, "act", "act"), (run.env, "step", "env.step"),
+               (run.bank, "process_env_step", "process_env_step"), (run.bank, "compute_returns", "compute_returns"),
+               (run.bank, "update", "update"), (run.collector, "host_stats", "host_stats"))
+    originals = [(obj, name, getattr(obj, name)) for obj, name, _ in targets]
+    for obj, name, label in targets:
+        timeline.wrap(obj, name, label)
+    wall = timeline.run(run.selection_step, args.iters)
+    timeline.report(f"{head}, CUDA-event timeline of {args.iters} selection steps, no profiler: "
+                    f"{wall * 1e3 / args.iters:.1f} ms wall per iteration "
+                    f"({cfg.num_envs * T * args.iters / wall / 1e3:.0f} k env-steps/s)", args.iters)
+    alone = Timeline()
+    alone.wrap(run.env, "step", "env.step")
+    actions = torch.empty(run.env.num_envs, run.env.num_actions, device=run.device)
+
+    def env_alone() -> None:
+        with torch.inference_mode():
+            for _ in range(T):
+                run.env.step(actions.uniform_(-1.0, 1.0))
+
+    wall = alone.run(env_alone, args.iters)
+    alone.report(f"the env alone, {T} steps of uniform random actions x {args.iters}: "
+                 f"{wall * 1e3 / args.iters:.1f} ms wall per {T} steps", args.iters)
+    for obj, name, fn in originals:
+        setattr(obj, name, fn)
+
+    for obj, name, label in targets:
         wrap(obj, name, label)
     torch.cuda.synchronize()
     t0 = time.perf_counter()
@@ -71,9 +102,8 @@ def main() -> None:
         torch.cuda.synchronize()
     wall = time.perf_counter() - t0
     events = prof.key_averages()
-    T = cfg.ppo.num_steps_per_env
-    print(f"{args.task} {args.bank} {args.precision} {args.mode} K={run.K} {args.num_envs} worlds on {torch.cuda.get_device_name()}: "
-          f"one iteration {wall * 1e3:.1f} ms ({cfg.num_envs * T / wall / 1e3:.0f} k env-steps/s)")
+    print(f"\n{head}, under the torch profiler: one iteration {wall * 1e3:.1f} ms "
+          f"({cfg.num_envs * T / wall / 1e3:.0f} k env-steps/s)")
     print("| range | calls | wall ms (CPU side) | share | GPU ms |")
     print("|---|---|---|---|---|")
     for label in RANGES:
@@ -82,7 +112,6 @@ def main() -> None:
     if args.trace:
         prof.export_chrome_trace(args.trace)
 
-    actions = torch.empty(run.env.num_envs, run.env.num_actions, device=run.device)
     torch.cuda.synchronize()
     t0 = time.perf_counter()
     with profile(activities=[ProfilerActivity.CPU, ProfilerActivity.CUDA]) as prof:
@@ -96,6 +125,59 @@ def main() -> None:
     print("|---|---|---|---|---|")
     print_range(prof.key_averages(), "env.step", wall)
     run.close()
+
+
+class Timeline:
+    """CUDA events on the current stream before and after each wrapped call: the GPU timeline by range.
+
+    An event records when the stream reaches it, so a range's span is its GPU work (plus any idle inside
+    it, where the host launches slower than the GPU runs); the timeline's rest, ``other``, is the GPU work
+    outside the ranges and the GPU idle between them (the host's Python between launches)."""
+
+    def __init__(self):
+        self.spans: list[tuple[str, torch.cuda.Event, torch.cuda.Event]] = []
+        self.total = 0.0
+
+    def wrap(self, obj, name: str, label: str) -> None:
+        fn = getattr(obj, name)
+
+        @functools.wraps(fn)
+        def timed(*args, **kwargs):
+            start, end = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
+            start.record()
+            out = fn(*args, **kwargs)
+            end.record()
+            self.spans.append((label, start, end))
+            return out
+
+        setattr(obj, name, timed)
+
+    def run(self, fn, iters: int) -> float:
+        """Wall seconds of ``iters`` calls of ``fn``; the stream's span from first to last event kept."""
+        self.spans.clear()
+        torch.cuda.synchronize()
+        first, last = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
+        t0 = time.perf_counter()
+        first.record()
+        for _ in range(iters):
+            fn()
+        last.record()
+        torch.cuda.synchronize()
+        self.total = first.elapsed_time(last)
+        return time.perf_counter() - t0
+
+    def report(self, title: str, iters: int) -> None:
+        per: dict[str, list[float]] = {}
+        for label, start, end in self.spans:
+            per.setdefault(label, []).append(start.elapsed_time(end))
+        print(f"\n{title}")
+        print("| range | calls per iteration | GPU-timeline ms per iteration | share |")
+        print("|---|---|---|---|")
+        for label, ms in per.items():
+            print(f"| {label} | {len(ms) / iters:g} | {sum(ms) / iters:.2f} | {sum(ms) / self.total:.1%} |")
+        rest = self.total - sum(sum(ms) for ms in per.values())
+        print(f"| other (work outside the ranges, GPU idle between them) | - | {rest / iters:.2f} | {rest / self.total:.1%} |")
+        print(f"| all | - | {self.total / iters:.2f} | 100% |")
 
 
 def print_range(events, label: str, wall: float) -> None:
