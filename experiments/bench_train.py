@@ -13,6 +13,7 @@ and times whole selection steps (one PPO iteration each) after warm-up. Issue 18
     python experiments/bench_train.py                      # humanoid, 4096 and 8192 worlds, K = 1, 8, 16
     python experiments/bench_train.py --precisions fp32 tf32 --worlds 4096
     python experiments/bench_train.py --worlds 4096 --ks 1 8 --blocks-per-arm 4 16 32 --no-stock   # block shapes
+    python experiments/bench_train.py --worlds 4096 --ks 1 8 --compile off on --no-stock   # torch.compile
     python experiments/bench_train.py --task cartpole --worlds 256 --ks 1 4 --steps 2   # CPU smoke
     torchrun --nproc-per-node 4 experiments/bench_train.py --task ant   # one run over 4 GPUs (--worlds each)
 
@@ -87,7 +88,11 @@ def time_case(cfg: OrsoConfig, steps: int, warmup: int, env_alone: bool = False)
     run = Orso(cfg)
     run.log.iteration = lambda *args, **kwargs: None
     try:
-        return timed(run, env_loop_alone(run) if env_alone else run.selection_step, steps, warmup)
+        rate = timed(run, env_loop_alone(run) if env_alone else run.selection_step, steps, warmup)
+        errors = run.bank.compile_errors() if cfg.learner_compile else {}
+        if errors:  # a compiled case that ran eagerly would time the eager learner under the compiled label
+            raise RuntimeError(f"torch.compile fell back to eager: {errors}")
+        return rate
     finally:
         run.close()
 
@@ -102,6 +107,8 @@ def main() -> None:
                    help="learner matmul precision of the batched cases (OrsoConfig.learner_precision)")
     p.add_argument("--blocks-per-arm", type=int, nargs="+", default=[slot_storage.BLOCKS_PER_ARM],
                    help="the batched bank's blocks per arm (its matmuls' shapes: rows per block ~ N / (blocks x K))")
+    p.add_argument("--compile", nargs="+", default=["off"], choices=("off", "on"),
+                   help="OrsoConfig.learner_compile of the batched cases (on: torch.compile'd policy step and minibatch)")
     p.add_argument("--no-stock", action="store_true", help="skip the one-stock-learner reference case")
     p.add_argument("--steps", type=int, default=4, help="timed selection steps (one PPO iteration each)")
     p.add_argument("--warmup", type=int, default=2)
@@ -164,21 +171,21 @@ def main() -> None:
         case(ENV_ALONE, 0, "-", cfg(worlds, baseline="human"), args.warmup)
         if not args.no_stock:
             case("one learner", 1, "stock fp32", cfg(worlds, baseline="human", bank="stock"), args.warmup)
-        for k, precision, blocks in itertools.product(args.ks, args.precisions, args.blocks_per_arm):
+        for k, precision, blocks, comp in itertools.product(args.ks, args.precisions, args.blocks_per_arm, args.compile):
             slot_storage.BLOCKS_PER_ARM = blocks  # read when each case builds its bank
-            learner = f"batched {precision}" + (f", {blocks} blocks/arm" if len(args.blocks_per_arm) > 1 else "")
+            learner = (f"batched {precision}" + (f", {blocks} blocks/arm" if len(args.blocks_per_arm) > 1 else "")
+                       + (", compiled" if comp == "on" else ""))
+            learner_kw = dict(learner_precision=precision, learner_compile=comp == "on")
             if k == 1:
-                case("one learner", 1, learner,
-                     cfg(worlds, baseline="human", learner_precision=precision), args.warmup)
+                case("one learner", 1, learner, cfg(worlds, baseline="human", **learner_kw), args.warmup)
                 continue
             if "single" in args.modes:  # every arm's first step (its env-step capture) in the warm-up
                 case("ORSO single", k, learner,
-                     cfg(worlds, candidates=subset(k), selector="round_robin", learner_precision=precision),
-                     args.warmup + k)
+                     cfg(worlds, candidates=subset(k), selector="round_robin", **learner_kw), args.warmup + k)
             if "split" in args.modes:
                 case("ORSO split", k, learner,
-                     cfg(worlds, candidates=subset(k), mode="split", num_blocks=k, selector="round_robin",
-                         learner_precision=precision), args.warmup)
+                     cfg(worlds, candidates=subset(k), mode="split", num_blocks=k, selector="round_robin", **learner_kw),
+                     args.warmup)
     say(f"(all cases: {time.perf_counter() - t_start:.0f} s)")
 
 

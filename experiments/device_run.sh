@@ -4,7 +4,7 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and N (humanoid curves) for the next session.
@@ -219,6 +219,17 @@ M)
   mkdir -p runs
   bash -c "$(declare -f learn); learn allegro_hand 5000 25 ${LEARN_STOP:-520} 580" 2>&1 \
     | grep -v "nefc overflow\|To disable the print" | tail -n 60 | tee "$out/learn_allegro.txt"
+  ;;
+O)
+  # Issue 18: the torch.compile'd learner (learner_compile): its CUDA tests, the whole loop against the env loop
+  # alone with and without it (compilation in each compiled case's warm-up), and its CUDA-event timeline
+  python -c "import triton; print('triton', triton.__version__)" 2>&1 | tail -1 | tee "$out/tests_compile.txt"
+  timeout 130 python -m pytest -q -x tests/test_batched_bank.py -k "compile or cuda_graphs or tf32" 2>&1 \
+    | grep -v "Warning\|DEBUG" | tail -5 | tee -a "$out/tests_compile.txt"
+  timeout 290 python experiments/bench_train.py --worlds 4096 --ks 1 8 --compile off on --no-stock --steps 3 \
+    --warmup 2 2>&1 | grep -v "Warning\|DEBUG" | grep "|\|device\|all cases" | tee "$out/bench_compile.txt"
+  timeout 140 python experiments/profile_iteration.py --task humanoid --bank batched --precision tf32 --compile \
+    --timeline-only 2>&1 | grep "|\|humanoid\|the env\|fell back" | tee "$out/profile_compiled.txt"
   ;;
 N)
   # Issue 14: humanoid's shipped curves, seed 0 (8 arms x 1000 iterations x 4096 worlds, ~2x the ant's cost per

@@ -53,19 +53,22 @@ def main() -> None:
     ap.add_argument("--k", type=int, default=8, help="arms (the shipped set's first k candidates)")
     ap.add_argument("--warmup", type=int, default=3, help="selection steps before the profiled one")
     ap.add_argument("--precision", default="tf32", choices=("fp32", "tf32"), help="OrsoConfig.learner_precision")
+    ap.add_argument("--compile", action="store_true", help="OrsoConfig.learner_compile")
     ap.add_argument("--iters", type=int, default=3, help="selection steps on the CUDA-event timeline")
+    ap.add_argument("--timeline-only", action="store_true", help="skip the torch-profiler sections")
     ap.add_argument("--trace", default=None)
     args = ap.parse_args()
     cfg = OrsoConfig(task=args.task, num_envs=args.num_envs, bank=args.bank, mode=args.mode,
                      num_blocks=args.k if args.mode == "split" else 8, n_iters=100, budget=100.0, iters_per_step=1,
                      record_episodes=0, eval_episodes=0, progress=False, ppo=PPOConfig(),
-                     learner_precision=args.precision)
+                     learner_precision=args.precision, learner_compile=args.compile)
     run = Orso(cfg)
     run.log.iteration = lambda *a, **k: None  # TensorBoard I/O is not the loop's
     for _ in range(args.warmup):
         run.selection_step()
     T = cfg.ppo.num_steps_per_env
-    head = (f"{args.task} {args.bank} {args.precision} {args.mode} K={run.K} {args.num_envs} worlds on "
+    head = (f"{args.task} {args.bank} {args.precision}{' compiled' if args.compile else ''} {args.mode} K={run.K} "
+            f"{args.num_envs} worlds on "
             f"{torch.cuda.get_device_name()}")
     timeline = Timeline()
     targets = ((run.bank, "act", "act"), (run.env, "step", "env.step"),
@@ -92,6 +95,11 @@ def main() -> None:
                  f"{wall * 1e3 / args.iters:.1f} ms wall per {T} steps", args.iters)
     for obj, name, fn in originals:
         setattr(obj, name, fn)
+    if args.compile and run.bank.compile_errors():
+        print("torch.compile fell back to eager:", run.bank.compile_errors())
+    if args.timeline_only:
+        run.close()
+        return
 
     for obj, name, label in targets:
         wrap(obj, name, label)

@@ -22,6 +22,7 @@ from tensordict import TensorDict
 
 from orso_warp import distributed
 from orso_warp.arms import ArmBank, PPOConfig, matmul_precision
+from orso_warp.compiled import compiled
 from orso_warp.cuda_graphs import GraphedCall
 from orso_warp.slot_storage import SlotRolloutStorage
 from orso_warp.stacked_models import StackedActorCritic, log_prob
@@ -38,10 +39,12 @@ class BatchedArmBank(ArmBank):
 
     def __init__(self, num_arms: int, obs: TensorDict, num_actions: int, cfg: PPOConfig, device: str | torch.device,
                  *, use_cuda_graphs: bool = True, blocks_per_arm: int | None = None, precision: str = "fp32",
-                 max_active_arms: int | None = None):
+                 max_active_arms: int | None = None, compile: bool = False):
         self.num_arms = num_arms
         self.precision = precision
         """fp32 or tf32 matmuls (``arms.matmul_precision``), set while each graph is captured or run eagerly."""
+        self.compile = compile
+        """torch.compile the rollout's policy step and the update's minibatch and optimizer step (compiled.py)."""
         self.num_envs = N = obs.batch_size[0]
         self.num_actions = A = num_actions
         self.num_steps = cfg.num_steps_per_env
@@ -53,7 +56,8 @@ class BatchedArmBank(ArmBank):
         self.models = StackedActorCritic(num_arms, obs, num_actions, cfg, dev)
         self.storage = SlotRolloutStorage(num_arms, N, self.num_steps, self.models.obs_dim, self.models.shared_obs,
                                           num_actions, cfg.num_mini_batches, dev, blocks_per_arm, max_active_arms)
-        self.ppo = StackedPPO(self.models, self.storage, cfg)
+        self.ppo = StackedPPO(self.models, self.storage, cfg, compile=compile)
+        self._policy_sample = compiled(self.policy_sample, "BatchedArmBank.policy_sample", compile)
         self.slices: list[slice | None] = [None] * num_arms
         self._host_step = 0
 
@@ -82,6 +86,11 @@ class BatchedArmBank(ArmBank):
         self._g_update = graphed(lambda: self.ppo.update(self.permutation_fn), "update",
                                  enabled=not distributed.is_distributed())
         self._broadcast_parameters()
+
+    def compile_errors(self) -> dict[str, str]:
+        """With ``compile``: each compiled function that fell back to eager, and why (empty: all compiled)."""
+        fns = (self._policy_sample, self.ppo._minibatch_loss, self.ppo._optimizer_step)
+        return {f.name: f.error for f in fns if getattr(f, "error", None)}
 
     def _broadcast_parameters(self) -> None:
         """Every rank starts from rank 0's weights and normalisers (rsl-rl's ``broadcast_parameters``)."""
@@ -177,14 +186,24 @@ class BatchedArmBank(ArmBank):
                 self._in_obs[net][:, o : o + d].copy_(obs[g])
                 o += d
 
+    def policy_sample(self, noise: torch.Tensor, forced: torch.Tensor | None = None
+                      ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Actions (N, A) = mean + std x ``noise`` (or ``forced``), zero on unowned slots; the actor's mean,
+        the value (N,), the actions' log-probability (N,) and every arm's std (K, A)."""
+        m, st = self.models, self.storage
+        mu, v = self._rollout_forward(with_actor=True)
+        std_arm = m.arm_std(m.flat.detach())
+        std = std_arm[st.slot_arm_c]
+        a = (forced if forced is not None else mu + std * noise) * st.owned[:, None]
+        return a, mu, v, log_prob(a, mu, std), std_arm
+
     def _act_impl(self) -> None:
         m, st = self.models, self.storage
         with torch.no_grad():
-            mu, v = self._rollout_forward(with_actor=True)
-            std_arm = m.arm_std(m.flat.detach())
-            std = std_arm[st.slot_arm_c]
-            a = self.forced_actions.to(self.device) if self.forced_actions is not None else mu + std * self._noise.normal_()
-            a = a * st.owned[:, None]
+            if self.forced_actions is not None:  # test hook: the eager function
+                a, mu, v, logp, std_arm = self.policy_sample(self._noise, self.forced_actions.to(self.device))
+            else:
+                a, mu, v, logp, std_arm = self._policy_sample(self._noise.normal_())
             i = st.step
             self._actions.copy_(a)
             st.obs["actor"].index_copy_(0, i, self._in_obs["actor"][None])
@@ -192,7 +211,7 @@ class BatchedArmBank(ArmBank):
                 st.obs["critic"].index_copy_(0, i, self._in_obs["critic"][None])
             st.actions.index_copy_(0, i, a[None])
             st.values.index_copy_(0, i, v[None])
-            st.logp.index_copy_(0, i, log_prob(a, mu, std)[None])
+            st.logp.index_copy_(0, i, logp[None])
             st.mu.index_copy_(0, i, mu[None])
             self.ppo.old_std.copy_(std_arm)
 

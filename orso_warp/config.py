@@ -159,6 +159,10 @@ class OrsoConfig:
     cores (10-bit mantissa products, fp32 sums), 5-25% faster whole loops; fp32 = full precision, as rsl-rl
     runs by default (the reference). The physics and the rewards are never affected; on CPU both are fp32.
     docs/benchmarks.md has the speed of each and the ant's learning curve with each."""
+    learner_compile: bool = False
+    """torch.compile the batched bank's policy step and PPO minibatch (``compiled.py``): their hundreds of
+    small kernels fused into a few. Falls back to eager (logged) where compilation fails; costs a
+    compilation at start-up. Batched bank only."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     seed: int = 0
     run_dir: str | None = None

@@ -17,6 +17,7 @@ import torch
 
 from orso_warp import distributed
 from orso_warp.arms import PPOConfig
+from orso_warp.compiled import compiled
 from orso_warp.slot_storage import SlotRolloutStorage
 from orso_warp.stacked_models import ENTROPY_CONST, StackedActorCritic, log_prob
 
@@ -27,10 +28,15 @@ ADAM_EPS = 1e-8
 class StackedPPO:
     """Optimizer state of K arms (Adam moments, step counts, learning rates) and the stacked update."""
 
-    def __init__(self, models: StackedActorCritic, storage: SlotRolloutStorage, cfg: PPOConfig):
+    def __init__(self, models: StackedActorCritic, storage: SlotRolloutStorage, cfg: PPOConfig,
+                 compile: bool = False):
         if cfg.schedule not in ("adaptive", "fixed"):
             raise ValueError(f"Unknown schedule {cfg.schedule!r}")
         self.models, self.storage, self.cfg = models, storage, cfg
+        # One minibatch is ~250 small kernels (the losses, the KL, Adam, and their backward): at ~5 us each
+        # that, not the matmuls, is the update's cost on a GPU. torch.compile fuses them (compiled.py).
+        self._minibatch_loss = compiled(self.minibatch_loss, "StackedPPO.minibatch_loss", compile)
+        self._optimizer_step = compiled(self.optimizer_step, "StackedPPO.optimizer_step", compile)
         K, P, dev = models.num_arms, models.num_params, models.device
         self.exp_avg = torch.zeros(K, P, device=dev)
         self.exp_avg_sq = torch.zeros(K, P, device=dev)
@@ -43,6 +49,7 @@ class StackedPPO:
         self.loss_sums = torch.zeros(K, 3, dtype=torch.float64, device=dev)
         """(num_arms, 3) value loss, surrogate loss and entropy loss summed over the update's minibatches."""
         self._perm = torch.zeros(K, storage.num_steps * storage.num_envs, dtype=torch.long, device=dev)
+        self._arm_ids = torch.arange(K, device=dev)[:, None]
 
     def reset_arm(self, k: int) -> None:
         """An empty optimizer for arm k at the configured learning rate."""
@@ -52,11 +59,13 @@ class StackedPPO:
         self.learning_rate[k] = float(self.cfg.learning_rate)
         self.old_std[k].fill_(1.0)
 
-    def _arm_mean(self, x: torch.Tensor, mask: torch.Tensor, i: int) -> torch.Tensor:
-        """Per-arm mean (K,) of a per-row tensor (blocks, rows) of minibatch ``i``, rows outside ``mask`` excluded."""
-        s = torch.zeros(self.models.num_arms, dtype=x.dtype, device=x.device)
-        s = s.index_add(0, self.storage.u_arm, (x * mask).sum(1))
-        return s / self.storage.arm_mb_size[:, i].clamp(min=1).to(x.dtype)
+    def _arm_mean(self, x: torch.Tensor, mask: torch.Tensor, mb_size: torch.Tensor) -> torch.Tensor:
+        """Per-arm mean (K,) of a per-row tensor (blocks, rows) of one minibatch, rows outside ``mask``
+        excluded; ``mb_size`` (K,): each arm's rows in that minibatch."""
+        # a dense (K, blocks) selection, not index_add: Inductor's CPU scatter into one arm miscompiles
+        in_arm = self.storage.u_arm[None, :] == self._arm_ids
+        s = (in_arm * (x * mask).sum(1)[None, :]).sum(1)
+        return s / mb_size.clamp(min=1).to(x.dtype)
 
     def _permutations(self, permutation_fn: Callable[[int, int], torch.Tensor] | None) -> None:
         """Each arm's permutation of its L_k samples (rsl-rl draws one and reuses it every epoch)."""
@@ -78,9 +87,7 @@ class StackedPPO:
         """One PPO update of every active arm; losses summed into ``loss_sums`` (no host sync)."""
         cfg, m, st = self.cfg, self.models, self.storage
         nm, L = cfg.num_mini_batches, st.num_steps * st.num_envs
-        arm, active = st.u_arm, st.arm_active
-        b1, b2 = ADAM_BETAS
-        Pa = m.num_actor_params
+        arm = st.u_arm
         with torch.no_grad():
             self._permutations(permutation_fn)
             idx, mb_mask = st.minibatch_index(self._perm)
@@ -96,49 +103,64 @@ class StackedPPO:
             old_std = self.old_std[arm][:, None]
             self.loss_sums.zero_()
 
+        adaptive = cfg.desired_kl is not None and cfg.schedule == "adaptive"
         for _ in range(cfg.num_learning_epochs):
             for i in range(nm):
-                P = m.pieces(m.flat.index_select(0, arm))  # backward: one index_add
-                mu = m.mlp("actor", P, mb_xa[i])
-                std = m.std(P[m.std_name])[:, None]
-                values = m.mlp("critic", P, mb_xc[i]).squeeze(-1)
-
-                # Adaptive learning rate from each arm's own mean KL on this minibatch
-                if cfg.desired_kl is not None and cfg.schedule == "adaptive":
-                    with torch.no_grad():
-                        var_ratio = (old_std / std).pow(2)
-                        t1 = ((mb_mu[i] - mu) / std).pow(2)
-                        kl = (0.5 * (var_ratio + t1 - 1 - var_ratio.log())).sum(-1)
-                        kl_mean = distributed.average_(self._arm_mean(kl, mb_mask[i], i))  # ranks keep one lr
-                        lr = self.learning_rate
-                        hi = active & (kl_mean > cfg.desired_kl * 2.0)
-                        lo = active & (kl_mean < cfg.desired_kl / 2.0) & (kl_mean > 0.0)
-                        new = torch.where(hi, (lr / 1.5).clamp(min=1e-5), lr)
-                        new = torch.where(lo, (lr * 1.5).clamp(max=1e-2), new)
-                        lr.copy_(new)
-
-                # PPO losses per arm
-                ratio = torch.exp(log_prob(mb_act[i], mu, std) - mb_logp[i])
-                surrogate = -mb_adv[i] * ratio
-                surrogate_clipped = -mb_adv[i] * torch.clamp(ratio, 1.0 - cfg.clip_param, 1.0 + cfg.clip_param)
-                surrogate_loss = self._arm_mean(torch.max(surrogate, surrogate_clipped), mb_mask[i], i)
-                value_clipped = mb_v[i] + (values - mb_v[i]).clamp(-cfg.clip_param, cfg.clip_param)
-                value_losses = (values - mb_ret[i]).pow(2)
-                value_losses_clipped = (value_clipped - mb_ret[i]).pow(2)
-                value_loss = self._arm_mean(torch.max(value_losses, value_losses_clipped), mb_mask[i], i)
-                entropy = (ENTROPY_CONST + m.arm_std(m.flat).log()).sum(-1)
-                loss = surrogate_loss + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
-                (grad,) = torch.autograd.grad((loss * active).sum(), m.flat)
+                loss, losses, kl_mean = self._minibatch_loss(
+                    m.flat, mb_xa[i], mb_xc[i], mb_act[i], mb_mu[i], mb_v[i], mb_ret[i], mb_adv[i], mb_logp[i],
+                    mb_mask[i], st.arm_mb_size[:, i], old_std)
+                (grad,) = torch.autograd.grad(loss, m.flat)
                 distributed.average_(grad)  # every rank holds every arm with the same slots (split mode too)
-
+                if adaptive:
+                    distributed.average_(kl_mean)  # ranks keep one learning rate
                 with torch.no_grad():
-                    self._clip_and_step(grad, Pa, b1, b2)
-                    self.loss_sums.add_(torch.stack([value_loss, surrogate_loss, -entropy], 1).detach().double())
+                    self._optimizer_step(grad, kl_mean)
+                    self.loss_sums.add_(losses)
 
         if cfg.obs_normalization:
-            m.update_normalizers(st, active)
+            m.update_normalizers(st, st.arm_active)
         with torch.no_grad():
             st.step.zero_()
+
+    def minibatch_loss(self, flat: torch.Tensor, xa: torch.Tensor, xc: torch.Tensor, act: torch.Tensor,
+                       mu_old: torch.Tensor, v_old: torch.Tensor, ret: torch.Tensor, adv: torch.Tensor,
+                       logp_old: torch.Tensor, mask: torch.Tensor, mb_size: torch.Tensor, old_std: torch.Tensor
+                       ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One minibatch (every tensor (blocks, rows, ...)): the loss summed over active arms (to
+        differentiate w.r.t. ``flat``), the (K, 3) value, surrogate and entropy losses, and each arm's
+        mean KL to its rollout policy (K,)."""
+        cfg, m, st = self.cfg, self.models, self.storage
+        P = m.pieces(flat.index_select(0, st.u_arm))  # backward: one index_add
+        mu = m.mlp("actor", P, xa)
+        std = m.std(P[m.std_name])[:, None]
+        values = m.mlp("critic", P, xc).squeeze(-1)
+        with torch.no_grad():  # the adaptive learning rate's KL, from each arm's own minibatch rows
+            var_ratio = (old_std / std).pow(2)
+            t1 = ((mu_old - mu) / std).pow(2)
+            kl = (0.5 * (var_ratio + t1 - 1 - var_ratio.log())).sum(-1)
+            kl_mean = self._arm_mean(kl, mask, mb_size)
+        ratio = torch.exp(log_prob(act, mu, std) - logp_old)
+        surrogate = -adv * ratio
+        surrogate_clipped = -adv * torch.clamp(ratio, 1.0 - cfg.clip_param, 1.0 + cfg.clip_param)
+        surrogate_loss = self._arm_mean(torch.max(surrogate, surrogate_clipped), mask, mb_size)
+        value_clipped = v_old + (values - v_old).clamp(-cfg.clip_param, cfg.clip_param)
+        value_losses = (values - ret).pow(2)
+        value_losses_clipped = (value_clipped - ret).pow(2)
+        value_loss = self._arm_mean(torch.max(value_losses, value_losses_clipped), mask, mb_size)
+        entropy = (ENTROPY_CONST + m.arm_std(flat).log()).sum(-1)
+        loss = surrogate_loss + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
+        losses = torch.stack([value_loss, surrogate_loss, -entropy], 1).detach().double()
+        return (loss * st.arm_active).sum(), losses, kl_mean
+
+    def optimizer_step(self, grad: torch.Tensor, kl_mean: torch.Tensor) -> None:
+        """rsl-rl's adaptive learning rate from each arm's mean KL, then the clipped, masked Adam step."""
+        cfg, active, lr = self.cfg, self.storage.arm_active, self.learning_rate
+        if cfg.desired_kl is not None and cfg.schedule == "adaptive":
+            hi = active & (kl_mean > cfg.desired_kl * 2.0)
+            lo = active & (kl_mean < cfg.desired_kl / 2.0) & (kl_mean > 0.0)
+            new = torch.where(hi, (lr / 1.5).clamp(min=1e-5), lr)
+            lr.copy_(torch.where(lo, (lr * 1.5).clamp(max=1e-2), new))
+        self._clip_and_step(grad, self.models.num_actor_params, *ADAM_BETAS)
 
     def _clip_and_step(self, grad: torch.Tensor, num_actor_params: int, b1: float, b2: float) -> None:
         """Clip the actor and critic gradient norms of each arm separately, then one masked Adam step."""

@@ -69,12 +69,12 @@ def _force_stock(stock: StockArmBank) -> dict:
 
 
 def _banks(num_arms: int, cfg: PPOConfig, seed: int = 0, device: str = "cpu", graphs: bool = False,
-           precision: str = "fp32", max_active_arms: int | None = None):
+           precision: str = "fp32", max_active_arms: int | None = None, compile: bool = False):
     torch.manual_seed(seed)
     obs = TensorDict({"policy": torch.zeros(N, D, device=device)}, batch_size=[N], device=device)
     stock = StockArmBank(num_arms, obs, A, cfg, device)
     batched = BatchedArmBank(num_arms, obs, A, cfg, device, use_cuda_graphs=graphs, precision=precision,
-                             max_active_arms=max_active_arms)
+                             max_active_arms=max_active_arms, compile=compile)
     for k in range(num_arms):
         batched.load_arm_state_dict(k, stock.arm_state_dict(k))
     return stock, batched
@@ -435,3 +435,70 @@ def test_rollout_and_update_have_no_host_round_trips():
     with HostRoundTrips() as rec:
         batched._g_update()  # the stacked PPO update (epochs x minibatches, all arms), graph-captured on CUDA
     assert rec.seen == []
+
+
+def _compiled_functions(batched: BatchedArmBank) -> list:
+    return [batched._policy_sample, batched.ppo._minibatch_loss, batched.ppo._optimizer_step]
+
+
+def _assert_runs_close(runs: list[list[dict]], states: list[list[dict]], rtol: float, atol: float) -> None:
+    for first, second in zip(*runs):
+        assert first.keys() == second.keys()
+        for k in first:
+            for name in first[k]:
+                assert second[k][name] == pytest.approx(first[k][name], rel=rtol, abs=atol), (k, name)
+    for sd_1, sd_2 in zip(*states):
+        for key in ("actor_state_dict", "critic_state_dict"):
+            for name in sd_1[key]:
+                torch.testing.assert_close(sd_2[key][name], sd_1[key][name], rtol=rtol, atol=atol)
+
+
+def _compiled_against_eager(device: str, graphs: bool) -> None:
+    """learner_compile: the compiled policy step, minibatch loss and optimizer step train as the eager
+    functions do (same seeds, same draws; fused kernels round differently in the last bits), for one arm
+    on the whole batch (the human baseline) and for three arms on changing slots."""
+    cfg = _cfg()
+    for num_arms, allocations in ((1, [_slices((0, 64))] * 2),
+                                  (3, [_slices((0, 10), (10, 32), (32, 64)), _slices(None, (0, 40), (40, 64))])):
+        _compiled_run_against_eager(cfg, num_arms, allocations, device, graphs)
+
+
+def _compiled_run_against_eager(cfg: PPOConfig, num_arms: int, allocations, device: str, graphs: bool) -> None:
+    runs, states = [], []
+    for compile in (False, True):
+        _, batched = _banks(num_arms, cfg, seed=0, device=device, graphs=graphs, compile=compile)
+        runs.append(_own_sampling_run(batched, allocations, seed=5))
+        states.append([batched.arm_state_dict(k) for k in range(num_arms)])
+        if compile:
+            fns = _compiled_functions(batched)
+            assert [type(f).__name__ for f in fns] == ["CompiledWithFallback"] * 3
+            assert batched.compile_errors() == {}, "compilation fell back to eager"
+            if graphs:
+                assert batched._g_update.graph is not None and batched._g_act.graph is not None
+    _assert_runs_close(runs, states, rtol=1e-4, atol=1e-5)
+
+
+def test_compiled_learner_matches_eager_cpu():
+    _compiled_against_eager("cpu", graphs=False)
+
+
+@cuda
+def test_compiled_learner_in_cuda_graphs_matches_eager():
+    _compiled_against_eager("cuda", graphs=True)
+
+
+def test_compile_failure_falls_back_to_eager(caplog):
+    """A function torch.compile cannot take whole (here: a graph break) runs eagerly, with the reason logged."""
+    from orso_warp.compiled import compiled
+
+    def host_read(x: torch.Tensor) -> torch.Tensor:
+        torch._dynamo.graph_break()  # what untraceable code (a host read, a C extension) amounts to
+        return x * 3.0
+
+    fn = compiled(host_read, "host_read", enabled=True)
+    x = torch.arange(3.0)
+    with caplog.at_level("WARNING", logger="orso_warp.compiled"):
+        torch.testing.assert_close(fn(x), x * 3.0)
+    assert fn.error is not None and "host_read" in caplog.text
+    torch.testing.assert_close(fn(x), x * 3.0)  # eager from then on
+    assert compiled(host_read, "host_read", enabled=False) is host_read

@@ -1,0 +1,60 @@
+"""torch.compile for the batched bank's hot functions, with the eager function as the fallback.
+
+The bank's rollout step and PPO minibatch are hundreds of small elementwise kernels (log-probs, KL,
+clipped losses, Adam, and their backward) around a few batched matmuls; on a GPU each kernel costs a
+few microseconds however small it is, so their count, not the arithmetic, sets the learner's time.
+TorchInductor fuses them into a handful of kernels. The compiled functions run inside the bank's CUDA
+graphs: they compile on their first (eager, warm-up) call, and the capture records the fused kernels.
+
+Compilation needs a working backend (Triton on CUDA, a C++ compiler on the CPU); where it fails, the
+function runs eagerly from then on and the reason is logged, so ``learner_compile`` never stops a run.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from typing import TypeVar
+
+import torch
+
+log = logging.getLogger(__name__)
+
+F = TypeVar("F", bound=Callable)
+
+
+class CompiledWithFallback:
+    """``fn`` through ``torch.compile(fullgraph=True, dynamic=False)``; eager ``fn`` if that ever fails."""
+
+    def __init__(self, fn: Callable, name: str):
+        self.fn, self.name = fn, name
+        self._compiled = torch.compile(fn, fullgraph=True, dynamic=False)
+        self.error: str | None = None
+        """Why compilation failed (then every call runs ``fn`` eagerly)."""
+
+    def __call__(self, *args, **kwargs):
+        if self.error is not None:
+            return self.fn(*args, **kwargs)
+        try:
+            return self._compiled(*args, **kwargs)
+        except Exception as e:  # noqa: BLE001 - compilation problems of any kind fall back to the same math
+            if not _is_compile_error(e):
+                raise
+            self.error = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+            log.warning("torch.compile of %s failed, running it eagerly from now on: %s", self.name, self.error)
+            return self.fn(*args, **kwargs)
+
+
+def _is_compile_error(e: BaseException) -> bool:
+    """An error of Dynamo / Inductor (tracing, code generation, a missing compiler), not of the math."""
+    from torch._dynamo.exc import TorchDynamoException
+
+    return isinstance(e, TorchDynamoException) or type(e).__module__.startswith(("torch._dynamo", "torch._inductor"))
+
+
+def compiled(fn: F, name: str, enabled: bool) -> F:
+    """``fn`` compiled (see the module docstring) when ``enabled``, else ``fn`` itself."""
+    return CompiledWithFallback(fn, name) if enabled else fn  # type: ignore[return-value]
+
+
+__all__ = ["CompiledWithFallback", "compiled"]
