@@ -224,8 +224,10 @@ O)
   # Issue 18: the torch.compile'd learner (learner_compile): its CUDA tests, the whole loop against the env loop
   # alone with and without it (compilation in each compiled case's warm-up), and its CUDA-event timeline
   python -c "import triton; print('triton', triton.__version__)" 2>&1 | tail -1 | tee "$out/tests_compile.txt"
-  timeout 130 python -m pytest -q -x tests/test_batched_bank.py -k "compile or cuda_graphs or tf32" 2>&1 \
-    | grep -v "Warning\|DEBUG" | tail -5 | tee -a "$out/tests_compile.txt"
+  # (CUDA tests only: the CPU compile test builds C++ here and ate the 2026-12-20 call's time box; -p no:logging
+  # keeps Dynamo's debug log out of a failure's report, whose last lines say what did not match)
+  timeout 150 python -m pytest -q tests/test_batched_bank.py -k "compiled_learner_in_cuda or cuda_graphs or tf32" \
+    -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -40 | tee -a "$out/tests_compile.txt"
   timeout 290 python experiments/bench_train.py --worlds 4096 --ks 1 8 --compile off on --no-stock --steps 3 \
     --warmup 2 2>&1 | grep -v "Warning\|DEBUG" | grep "|\|device\|all cases" | tee "$out/bench_compile.txt"
   timeout 140 python experiments/profile_iteration.py --task humanoid --bank batched --precision tf32 --compile \

@@ -160,9 +160,10 @@ class OrsoConfig:
     runs by default (the reference). The physics and the rewards are never affected; on CPU both are fp32.
     docs/benchmarks.md has the speed of each and the ant's learning curve with each."""
     learner_compile: bool = False
-    """torch.compile the batched bank's policy step and PPO minibatch (``compiled.py``): their hundreds of
-    small kernels fused into a few. Falls back to eager (logged) where compilation fails; costs a
-    compilation at start-up. Batched bank only."""
+    """torch.compile the batched bank's policy step, PPO minibatch loss and optimizer step (``compiled.py``):
+    their hundreds of small kernels fused into a few (7-9% faster whole loops on an H200). Falls back to
+    eager (logged) where compilation fails; costs a compilation at start-up. Batched bank only. Off by
+    default until its CUDA test passes (it passes on the CPU; docs/benchmarks.md, 2026-12-20)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     seed: int = 0
     run_dir: str | None = None
@@ -218,6 +219,8 @@ class OrsoConfig:
             bad(f"bank must be 'stock' or 'batched', got {self.bank!r}")
         if self.learner_precision not in ("fp32", "tf32"):
             bad(f"learner_precision must be 'fp32' or 'tf32', got {self.learner_precision!r}")
+        if self.learner_compile and self.bank != "batched":
+            bad("learner_compile compiles the batched bank's functions: it needs bank='batched'")
         if self.ppo.num_steps_per_env < 1 or self.ppo.num_mini_batches < 1:
             bad("ppo.num_steps_per_env and ppo.num_mini_batches must be >= 1")
         if not (self.ppo.reward_scale > 0 and math.isfinite(self.ppo.reward_scale)):

@@ -472,7 +472,8 @@ def _compiled_run_against_eager(cfg: PPOConfig, num_arms: int, allocations, devi
         if compile:
             fns = _compiled_functions(batched)
             assert [type(f).__name__ for f in fns] == ["CompiledWithFallback"] * 3
-            assert batched.compile_errors() == {}, "compilation fell back to eager"
+            errors = batched.compile_errors()
+            assert errors == {}, f"compilation fell back to eager: {errors}"
             if graphs:
                 assert batched._g_update.graph is not None and batched._g_act.graph is not None
     _assert_runs_close(runs, states, rtol=1e-4, atol=1e-5)

@@ -205,6 +205,7 @@ def test_bad_config_values(tmp_path, planted):
         ({"num_envs": 0}, "num_envs"),
         ({"mode": "split", "num_blocks": 5}, "multiple of num_blocks"),
         ({"utility_gamma": 2.0}, "utility_gamma"),
+        ({"bank": "stock", "learner_compile": True}, "learner_compile"),
     ]:
         with pytest.raises(ValueError, match=text):
             Orso(small_cfg(tmp_path, f"c{text}", candidates=str(planted), **kw))
