@@ -173,10 +173,9 @@ def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path, results: 
         s_n = np.array([steps_to_level(r, cs.reference(cs.record["human"])) for cs, r in by_method["naive"]])
         reached_m, reached_n = np.isfinite(s_m).mean(), np.isfinite(s_n).mean()
         med_m, med_n = np.median(s_m), np.median(s_n)
-        ratio = med_n / med_m if math.isfinite(med_m) and math.isfinite(med_n) else math.nan
         to_level[m], to_level["naive"] = (med_m / full, reached_m), (med_n / full, reached_n)
-        ratio_rows.append(f"| {m} | {med_m / full:.2f} ({reached_m:.0%}) | {med_n / full:.2f} ({reached_n:.0%}) | "
-                          f"{ratio:.2f} |")
+        ratio_rows.append(f"| {m} | {steps_text(*to_level[m])} | {steps_text(*to_level['naive'])} | "
+                          f"{ratio_text(to_level['naive'][0], to_level[m][0])} |")
     lines += ["Env steps until the picked arm reaches the human reward's final score, median in full "
               f"trainings (share of runs that reach it within B = {max(BUDGETS)}):", "",
               "| ORSO selector | ORSO | naive | naive / ORSO |", "|---|---|---|---|"] + ratio_rows + [""]
@@ -210,24 +209,29 @@ def group_report(key, entries, seeds: int, plot_dir: Path, docs: Path, results: 
         lines += ["Trainings that lost a good score again before n_iters (PPO unlearning; the final-evaluation rule "
                   "scores the policy the arm ends with): " + "; ".join(late) + ".", ""]
 
-    def steps(m: str) -> str:
-        med, reached = to_level[m]
-        return f"{med:.2f} ({reached:.0%})" if math.isfinite(med) else f"not within B = {max(BUDGETS)} ({reached:.0%})"
-
     b = max(BUDGETS)
-    n, d = to_level["naive"][0], to_level["d3rb"][0]  # inf: not within B, so more than B
-    if math.isfinite(n) and math.isfinite(d):
-        ratio_text = f"{n / d:.2f}"
-    elif math.isfinite(d):
-        ratio_text = f"> {b / d:.2f}"
-    elif math.isfinite(n):
-        ratio_text = f"< {n / b:.2f}"
-    else:
-        ratio_text = "-"
     summary = (f"| {task} | {set_name} | {len(sets)} | {np.mean(human):.4g} | {np.mean(sparse):.4g} | "
-               f"{at_b['d3rb', b][0]:.4g} | {at_b['naive', b][0]:.4g} | {steps('d3rb')} | {steps('naive')} | "
-               f"{ratio_text} | {near_human} of {len(first.names) - 2} |")
+               f"{at_b['d3rb', b][0]:.4g} | {at_b['naive', b][0]:.4g} | {steps_text(*to_level['d3rb'])} | "
+               f"{steps_text(*to_level['naive'])} | {ratio_text(to_level['naive'][0], to_level['d3rb'][0])} | "
+               f"{near_human} of {len(first.names) - 2} |")
     return "\n".join(lines), summary
+
+
+def steps_text(median: float, reached: float) -> str:
+    """Median env steps to the human level in full trainings (inf: the median run never got there)."""
+    return f"{median:.2f} ({reached:.0%})" if math.isfinite(median) else f"not within B = {max(BUDGETS)} ({reached:.0%})"
+
+
+def ratio_text(naive: float, orso: float) -> str:
+    """naive / ORSO env steps to the human level; where one never gets there within B, a bound (it needs more than B)."""
+    b = max(BUDGETS)
+    if math.isfinite(naive) and math.isfinite(orso):
+        return f"{naive / orso:.2f}"
+    if math.isfinite(orso):
+        return f"> {b / orso:.2f}"
+    if math.isfinite(naive):
+        return f"< {naive / b:.2f}"
+    return "-"
 
 
 SUMMARY_HEADER = [

@@ -127,3 +127,21 @@ def test_report_builds_results_page_from_curve_files(tmp_path):
     assert (docs / "results" / "toy_shipped.png").is_file()
     assert "No live runs are committed yet" in page
     assert "the curve run's own rate" in page  # the wall-clock axis, without a live single-mode run
+
+
+def test_report_ratio_is_a_bound_where_a_method_never_reaches_the_human_level():
+    """naive / ORSO env steps: a number where both get there, a bound where one does not within B (it would
+    need more than B full trainings), '-' where neither does; the same text in the summary and per set."""
+    import math
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "experiments"))
+    import report
+
+    b = max(report.BUDGETS)
+    assert report.ratio_text(2.0, 4.0) == "0.50"
+    assert report.ratio_text(math.inf, 2.0) == f"> {b / 2.0:.2f}"  # naive never: ORSO at least b/2 x sooner
+    assert report.ratio_text(2.0, math.inf) == f"< {2.0 / b:.2f}"  # ORSO never: at most 2/b of its steps
+    assert report.ratio_text(math.inf, math.inf) == "-"
+    assert report.steps_text(math.inf, 0.25) == f"not within B = {b} (25%)"
+    assert report.steps_text(1.5, 1.0) == "1.50 (100%)"
