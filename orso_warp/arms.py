@@ -60,7 +60,9 @@ class ArmBank(ABC):
 
     @abstractmethod
     def update(self) -> dict[int, dict[str, float]]:
-        """One PPO update of every arm with slots; returns per-arm mean losses and learning rate."""
+        """One PPO update of every arm with slots; returns per-arm mean losses, learning rate and mean action
+        std in the update's last minibatch (``policy_std``, rsl-rl's Model/mean_policy_std: a collapsing
+        exploration noise shows there)."""
 
     @abstractmethod
     def act_inference(self, obs: TensorDict, arm: int) -> torch.Tensor:
@@ -183,8 +185,9 @@ class StockArmBank(ArmBank):
         out = {}
         with matmul_precision(self.precision, self.device):
             for k in self.active_arms():
-                losses, _stats = self.learners[k].update()  # rsl-rl 6.x: (mean losses, optimizer/model stats)
-                out[k] = losses | {"learning_rate": self.learners[k].learning_rate}
+                losses, stats = self.learners[k].update()  # rsl-rl 6.x: (mean losses, optimizer/model stats)
+                out[k] = losses | {"learning_rate": self.learners[k].learning_rate,
+                                   "policy_std": stats["Model/mean_policy_std"]}
         return out
 
     def act_inference(self, obs: TensorDict, arm: int) -> torch.Tensor:

@@ -259,12 +259,13 @@ class BatchedArmBank(ArmBank):
             raise RuntimeError(f"update() after {self._host_step} of {self.num_steps} rollout steps")
         self._g_update()
         self._host_step = 0
-        # The only host synchronisation of an iteration
+        # The only host synchronisation of an iteration: mean losses, learning rate and (rsl-rl's
+        # Model/mean_policy_std) the mean action std of the last minibatch, per arm, in one transfer
         n_updates = self.cfg.num_learning_epochs * self.cfg.num_mini_batches
-        sums = (self.ppo.loss_sums / n_updates).cpu()
-        lrs = self.ppo.learning_rate.cpu()
-        return {k: {"value": float(sums[k, 0]), "surrogate": float(sums[k, 1]), "entropy": float(sums[k, 2]),
-                    "learning_rate": float(lrs[k])} for k in self.active_arms()}
+        std = self.ppo.last_std.mean(1, keepdim=True).double()
+        host = torch.cat([self.ppo.loss_sums / n_updates, self.ppo.learning_rate[:, None], std], 1).cpu()
+        return {k: {"value": float(host[k, 0]), "surrogate": float(host[k, 1]), "entropy": float(host[k, 2]),
+                    "learning_rate": float(host[k, 3]), "policy_std": float(host[k, 4])} for k in self.active_arms()}
 
     @torch.no_grad()
     def act_inference(self, obs: TensorDict, arm: int) -> torch.Tensor:

@@ -48,6 +48,8 @@ class StackedPPO:
         """(num_arms, num_actions) clamped std of each arm during the rollout (the KL's reference)."""
         self.loss_sums = torch.zeros(K, 3, dtype=torch.float64, device=dev)
         """(num_arms, 3) value loss, surrogate loss and entropy loss summed over the update's minibatches."""
+        self.last_std = torch.ones(K, models.num_actions, device=dev)
+        """(num_arms, num_actions) std of each arm in the update's last minibatch (rsl-rl's Model/mean_policy_std)."""
         self._perm = torch.zeros(K, storage.num_steps * storage.num_envs, dtype=torch.long, device=dev)
         self._arm_ids = torch.arange(K, device=dev)[:, None]
 
@@ -104,7 +106,7 @@ class StackedPPO:
             self.loss_sums.zero_()
 
         adaptive = cfg.desired_kl is not None and cfg.schedule == "adaptive"
-        for _ in range(cfg.num_learning_epochs):
+        for epoch in range(cfg.num_learning_epochs):
             for i in range(nm):
                 loss, losses, kl_mean = self._minibatch_loss(
                     m.flat, mb_xa[i], mb_xc[i], mb_act[i], mb_mu[i], mb_v[i], mb_ret[i], mb_adv[i], mb_logp[i],
@@ -114,6 +116,8 @@ class StackedPPO:
                 if adaptive:
                     distributed.average_(kl_mean)  # ranks keep one learning rate
                 with torch.no_grad():
+                    if epoch == cfg.num_learning_epochs - 1 and i == nm - 1:
+                        self.last_std.copy_(m.arm_std(m.flat))
                     self._optimizer_step(grad, kl_mean)
                     self.loss_sums.add_(losses)
 

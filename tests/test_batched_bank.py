@@ -157,6 +157,7 @@ def _run_parity(
             for name in ("value", "surrogate", "entropy"):
                 assert losses_b[k][name] == pytest.approx(losses_s[k][name], rel=RTOL, abs=ATOL), (k, name)
             assert losses_b[k]["learning_rate"] == pytest.approx(losses_s[k]["learning_rate"], rel=1e-9)
+            assert losses_b[k]["policy_std"] == pytest.approx(losses_s[k]["policy_std"], rel=RTOL)
         for k in range(num_arms):
             _assert_state_close(stock.arm_state_dict(k), batched.arm_state_dict(k))
     return stock, batched
