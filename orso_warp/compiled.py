@@ -8,6 +8,8 @@ graphs: they compile on their first (eager, warm-up) call, and the capture recor
 
 Compilation needs a working backend (Triton on CUDA, a C++ compiler on the CPU); where it fails, the
 function runs eagerly from then on and the reason is logged, so ``learner_compile`` never stops a run.
+Each bank of other shapes compiles anew (``dynamic=False``): past Dynamo's ``recompile_limit`` per
+function (8), a process that builds many such banks runs the later ones eagerly, with torch's warning.
 """
 
 from __future__ import annotations
