@@ -7,7 +7,9 @@
 # Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
-# (block shapes, profile), M (AllegroHand's long learning check) and N (humanoid curves) for the next session.
+# (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
+# Next: O again (it now prints the compiled CUDA test's failure), M on the re-posed Allegro scene, N (humanoid
+# curves).
 set -u
 out=${1:?out dir}
 part=${2:?part A, B or C}
