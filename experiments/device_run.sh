@@ -234,6 +234,9 @@ O)
     --warmup 2 2>&1 | grep -v "Warning\|DEBUG" | grep "|\|device\|all cases" | tee "$out/bench_compile.txt"
   timeout 140 python experiments/profile_iteration.py --task humanoid --bank batched --precision tf32 --compile \
     --timeline-only 2>&1 | grep "|\|humanoid\|the env\|fell back" | tee "$out/profile_compiled.txt"
+  # split mode (8 blocks over the 7 shipped arms) runs ~10% behind single: where its iteration goes
+  timeout 100 python experiments/profile_iteration.py --task humanoid --bank batched --precision tf32 --mode split \
+    --k 8 --timeline-only 2>&1 | grep "|\|humanoid\|the env\|fell back" | tee "$out/profile_split.txt"
   ;;
 N)
   # Issue 14: humanoid's shipped curves, seed 0 (8 arms x 1000 iterations x 4096 worlds, ~2x the ant's cost per

@@ -50,7 +50,7 @@ def main() -> None:
     ap.add_argument("--num-envs", type=int, default=4096)
     ap.add_argument("--bank", default="batched", choices=("stock", "batched"))
     ap.add_argument("--mode", default="single", choices=("single", "split"))
-    ap.add_argument("--k", type=int, default=8, help="arms (the shipped set's first k candidates)")
+    ap.add_argument("--k", type=int, default=8, help="split mode: blocks of the batch (the arms are the shipped set's candidates)")
     ap.add_argument("--warmup", type=int, default=3, help="selection steps before the profiled one")
     ap.add_argument("--precision", default="tf32", choices=("fp32", "tf32"), help="OrsoConfig.learner_precision")
     ap.add_argument("--compile", action="store_true", help="OrsoConfig.learner_compile")
