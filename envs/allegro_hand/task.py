@@ -12,6 +12,15 @@ Its reward_shaper scale_value 0.01 as ``reward_scale`` (the learner sees every c
 rsl-rl has no value normalisation, and its value clipping cannot follow returns in the hundreds).
 n_iters: Isaac's max_epochs 5000, at a quarter of its 16384 worlds (a guess at what a
 learning check needs, not a measured curve).
+
+Where this port still differs from IsaacGymEnvs' AllegroHand (an audit of 2026-12-20; the MJCF's header
+has the scene): the cube starts over the finger bases, not 6.5 cm out on the fingers (this primitive
+hand's mid-range curl throws it back there), with the palm pitched 15 degrees and rolled 10 (Isaac: 5.4
+pitch); joint ranges are the real hand's (Menagerie's), not Isaac's URDF's; no joint friction; the
+observation has fingertip positions instead of Isaac's 16 joint forces and is not clipped to +-5; a
+25 Hz control step (Isaac's 30 Hz). On the learner's side rsl-rl's PPO has no bounds loss on the action
+mean, no value normalisation, separate actor and critic networks, value-loss weight 1 (rl_games: 4), and
+adapts the learning rate per minibatch (rl_games: per epoch).
 """
 
 from pathlib import Path
