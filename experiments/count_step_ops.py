@@ -1,10 +1,13 @@
-"""Torch ops one env step issues, by where they come from (runs on the CPU backend, no GPU needed).
+"""Torch ops one env step issues, and one PPO iteration of the batched bank, by where they come from
+(runs on the CPU backend, no GPU needed).
 
-Eagerly, every non-view op is one kernel launch from Python; on CUDA the env captures them into
-CUDA graphs, where each is still one graph node (GPU time). Warp kernels (physics, the env's
-bookkeeping kernels) are not counted.
+Eagerly, every non-view op is one kernel launch from Python; on CUDA the env and the bank capture them
+into CUDA graphs, where each is still one graph node with its few microseconds of GPU time, however
+small: their count, not their arithmetic, sets the learner's cost (docs/benchmarks.md). Warp kernels
+(physics, the env's bookkeeping kernels) are not counted.
 
     python experiments/count_step_ops.py --tasks cartpole ant humanoid
+    python experiments/count_step_ops.py --tasks humanoid --learner   # the bank's act and update too
 """
 
 from __future__ import annotations
@@ -42,6 +45,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--tasks", nargs="+", default=["cartpole", "ant", "humanoid"])
     p.add_argument("--num-envs", type=int, default=16)
+    p.add_argument("--learner", action="store_true",
+                   help="also count one rollout step (act) and one update of the batched bank, one arm, the task's PPO")
     args = p.parse_args()
     for name in args.tasks:
         env = make_env(name, num_envs=args.num_envs, device="cpu")
@@ -54,6 +59,41 @@ def main() -> None:
         print(f"{name}: {sum(ops.counts.values())} torch ops per env step (human reward)")
         for where, k in ops.counts.most_common():
             print(f"  {k:4d}  {where}")
+        if args.learner:
+            count_learner(env)
+
+
+def count_learner(env) -> None:
+    """Torch ops of the batched bank (one arm on every slot): one act, and one PPO update by source."""
+    from orso_warp.batched_bank import BatchedArmBank
+    from orso_warp.config import OrsoConfig
+
+    ppo = OrsoConfig(task=env.task.name).for_task(env.task).ppo
+    obs = env.get_observations()
+    bank = BatchedArmBank(1, obs, env.num_actions, ppo, "cpu", use_cuda_graphs=False)
+    bank.set_allocation([slice(0, env.num_envs)])
+    with OpsBySource() as act_ops:
+        with torch.inference_mode():
+            actions = bank.act(obs)
+    for _ in range(2):  # the second update is the one counted (the first sets up lazy state)
+        with torch.inference_mode():
+            for step in range(ppo.num_steps_per_env):
+                obs, rew, dones, extras = env.step(actions)
+                bank.process_env_step(obs, rew, dones, extras)
+                if step < ppo.num_steps_per_env - 1:
+                    actions = bank.act(obs)
+            bank.compute_returns(obs)
+        with OpsBySource() as ops:
+            bank.update()
+        with torch.inference_mode():
+            actions = bank.act(obs)
+    n_mb = ppo.num_learning_epochs * ppo.num_mini_batches
+    total = sum(ops.counts.values())
+    print(f"  batched bank, MLP {'-'.join(map(str, ppo.hidden_dims))}: {sum(act_ops.counts.values())} torch ops per act; "
+          f"{total} per update = {total / n_mb:.0f} per minibatch ({ppo.num_learning_epochs} epochs x "
+          f"{ppo.num_mini_batches} minibatches; backward ops count under StackedPPO.update)")
+    for where, k in ops.counts.most_common():
+        print(f"  {k:5d}  {where}")
 
 
 if __name__ == "__main__":
