@@ -17,6 +17,9 @@ and times whole selection steps (one PPO iteration each) after warm-up. Issue 18
     python experiments/bench_train.py --task cartpole --worlds 256 --ks 1 4 --steps 2   # CPU smoke
     torchrun --nproc-per-node 4 experiments/bench_train.py --task ant   # one run over 4 GPUs (--worlds each)
 
+Split mode computes K candidate rewards every step where the reference computes one (the human reward), so
+each K also gets a row of the env loop alone with its K rewards (split's slots, no learner): the part of
+split's gap that is the rewards', not the learners'.
 Single mode times the round-robin selector after every arm has had a step, so each arm's captured env
 step exists (a long run captures each once); the selector's choice does not change an iteration's cost.
 The physics cost depends on the actions (a falling humanoid has more contacts than one standing), so the
@@ -156,19 +159,20 @@ def main() -> None:
         def case(name: str, k: int, learner: str, c: OrsoConfig, warmup: int, worlds: int = worlds) -> None:
             """Time one case and print its row at once (a failure is printed, the other cases still run)."""
             nonlocal alone
-            env_alone = name == ENV_ALONE
+            env_alone = name.startswith(ENV_ALONE)
             try:
                 rate, per_rank = time_case(c, args.steps, warmup, env_alone)
             except Exception as e:  # noqa: BLE001 - a benchmark reports what broke and goes on
                 say(f"| {name} | {k} | {worlds} | {learner} | failed: {type(e).__name__}: {e} | - | - |", flush=True)
                 return
-            if env_alone:
+            if name == ENV_ALONE:
                 alone = rate
-            ratio = f"**{rate / alone:.2f}**" if alone and not env_alone else "-"
+            ratio = f"**{rate / alone:.2f}**" if alone and name != ENV_ALONE else "-"
             ranks = ", ".join(f"{r / 1e3:.1f} k" for r in per_rank)
             say(f"| {name} | {k} | {worlds} | {learner} | {rate / 1e3:.1f} k | {ratio} | {ranks} |", flush=True)
 
         case(ENV_ALONE, 0, "-", cfg(worlds, baseline="human"), args.warmup)
+        split_rewards_timed: set[int] = set()
         if not args.no_stock:
             case("one learner", 1, "stock fp32", cfg(worlds, baseline="human", bank="stock"), args.warmup)
         for k, precision, blocks, comp in itertools.product(args.ks, args.precisions, args.blocks_per_arm, args.compile):
@@ -182,6 +186,10 @@ def main() -> None:
             if "single" in args.modes:  # every arm's first step (its env-step capture) in the warm-up
                 case("ORSO single", k, learner,
                      cfg(worlds, candidates=subset(k), selector="round_robin", **learner_kw), args.warmup + k)
+            if "split" in args.modes and k not in split_rewards_timed:  # once per K: the env with its K rewards
+                split_rewards_timed.add(k)
+                case(f"{ENV_ALONE}, {k} rewards", k, "-",
+                     cfg(worlds, candidates=subset(k), mode="split", num_blocks=k, selector="round_robin"), args.warmup)
             if "split" in args.modes:
                 case("ORSO split", k, learner,
                      cfg(worlds, candidates=subset(k), mode="split", num_blocks=k, selector="round_robin", **learner_kw),
