@@ -42,7 +42,7 @@ from orso_warp.config import OrsoConfig
 from orso_warp.env import EnvConfig, OrsoEnv, RewardSlot
 from orso_warp.provenance import provenance
 from orso_warp.rounds import Rounds
-from orso_warp.run_dir import RunDir, RunLock, atomic_write_json, json_safe
+from orso_warp.run_dir import RunDir, RunLock, atomic_write_json, file_identity, json_safe
 from orso_warp.run_logger import RunLogger, attach_run_log, human_normalised, logged_failure
 from orso_warp.run_state import does_not_fit, load_run_state, read_for_resume, run_state_dict, save_run
 from orso_warp.selectors import Selector, make_selector, weighted_step_utility
@@ -127,6 +127,8 @@ class Orso:
         self.wall_time = 0.0
         self.saved_steps = 0
         """Selection steps the checkpoint on disk (state.pt) covers."""
+        self.saving: tuple[int, tuple[int, int] | None] | None = None
+        """While state.pt is being replaced: the steps the new one covers and the old file's identity."""
         self.unsaved_arms = set(range(self.K))
         """Arms whose rsl-rl checkpoint is older than their learner (only they are rewritten by ``save``)."""
         if not resuming:
@@ -233,10 +235,18 @@ class Orso:
                 progress.update(row)
         return self.finish()
 
+    def kept_steps(self) -> int:
+        """Selection steps of the checkpoint on disk: ``saved_steps``, or, when a stop at once lands in a
+        save right after its rename, the steps of the new state.pt (told apart by the file's identity)."""
+        if self.saving is not None and file_identity(self.rd.state) != self.saving[1]:
+            return self.saving[0]
+        return self.saved_steps
+
     def stopped(self, signal_name: str) -> dict:
         """The result of a stop by a signal: the one line that says what is kept and how to go on."""
-        message = f"stopped by {signal_name}: {self.rd.resume_hint(self.saved_steps)}"
-        return {"stopped": signal_name, "message": message, "selection_steps": self.saved_steps,
+        kept = self.kept_steps()
+        message = f"stopped by {signal_name}: {self.rd.resume_hint(kept)}"
+        return {"stopped": signal_name, "message": message, "selection_steps": kept,
                 "env_steps": self.total_env_steps, "budget_env_steps": self.budget_env_steps}
 
     def _stop_at_once(self, signal_name: str) -> str:

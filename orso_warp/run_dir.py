@@ -65,6 +65,15 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
     return path
 
 
+def file_identity(path: Path) -> tuple[int, int] | None:
+    """(inode, mtime) of ``path``, None if missing: changes when ``atomic_write`` replaces the file."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return None
+    return st.st_ino, st.st_mtime_ns
+
+
 def write_error(path: Path, e: OSError) -> OSError:
     """``e`` as one line naming the file and the cause (torch and shutil errors often name neither)."""
     cause = os.strerror(e.errno) if e.errno else str(e)

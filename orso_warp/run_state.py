@@ -17,7 +17,7 @@ import torch
 from orso_warp import checkpoint, distributed
 from orso_warp.config import OrsoConfig, resumed_config, unsafe_changes
 from orso_warp.rounds import arm_checkpoint
-from orso_warp.run_dir import RunDir, RunLock, atomic_write_json
+from orso_warp.run_dir import RunDir, RunLock, atomic_write_json, file_identity
 from orso_warp.task_copy import run_config
 
 if TYPE_CHECKING:
@@ -80,8 +80,12 @@ def save_run(run: Orso) -> None:
     file written atomically and checked: ``checkpoint.save``; rank 0 only)."""
     state = run_state_dict(run)  # every rank: it gathers their own parts
     if distributed.is_rank0():
+        # A second signal can stop the process right after the rename, before saved_steps follows it:
+        # Orso.kept_steps then tells the two apart by the file.
+        run.saving = (run.step_index, file_identity(run.rd.state))
         checkpoint.save(run.rd.state, state)
     run.saved_steps = run.step_index  # only once state.pt holds it (a failed write keeps the last one)
+    run.saving = None
     if distributed.is_rank0():
         for k in sorted(run.unsaved_arms - set(run.arms.unused())):
             checkpoint.save(arm_checkpoint(run.rd, k, run.arms.stats[k].name, run.round), run.arm_checkpoint(k))

@@ -292,6 +292,36 @@ def test_second_process_is_refused_and_sigterm_stops_cleanly(tmp_path, two_rewar
     assert (rd / "lock").read_text() == ""  # released: the next process finds no holder
 
 
+def test_stop_at_once_right_after_the_rename_names_the_new_checkpoint(tmp_path, two_rewards, monkeypatch):
+    """A second signal can land inside ``save`` after state.pt was replaced but before ``saved_steps``
+    follows (Python runs the handler right after the rename returns): the line names the checkpoint on
+    disk, not the one before it; a signal before the rename names the one before."""
+    from orso_warp import run_dir
+
+    run = Orso(tiny_cfg(tmp_path / "race", two_rewards))
+    run.selection_step()
+    run.save()
+    assert run.saved_steps == 1 and "after selection step 0 is kept" in run.stopped("SIGINT")["message"]
+    lines = []
+    real_replace = run_dir.os.replace
+
+    def replace_then_signal(src, dst):
+        lines.append(("before", run.stopped("SIGINT")["message"]))
+        real_replace(src, dst)
+        if Path(dst) == run.rd.state:
+            lines.append(("after", run.stopped("SIGINT")["message"]))
+
+    monkeypatch.setattr(run_dir.os, "replace", replace_then_signal)
+    run.selection_step()
+    run.save()
+    run.close()
+    before = next(line for when, line in lines if when == "before")
+    after = next(line for when, line in lines if when == "after")
+    assert "after selection step 0 is kept" in before  # the new state.pt is not there yet
+    assert "after selection step 1 is kept" in after  # it is: saved_steps still says 1, the file says 2
+    assert checkpoint.load(run.rd.state)["step_index"] == 2
+
+
 def test_double_sigint_stops_at_once_and_resume_goes_on(tmp_path, two_rewards):
     rd = tmp_path / "int"
     proc = start_cli(cli_args(rd, two_rewards, n_iters=400))
