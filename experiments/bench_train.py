@@ -172,7 +172,13 @@ def main() -> None:
             say(f"| {name} | {k} | {worlds} | {learner} | {rate / 1e3:.1f} k | {ratio} | {ranks} |", flush=True)
 
         case(ENV_ALONE, 0, "-", cfg(worlds, baseline="human"), args.warmup)
-        split_rewards_timed: set[int] = set()
+
+        def split(k: int) -> dict:
+            return dict(candidates=subset(k), mode="split", num_blocks=k, selector="round_robin")
+
+        if "split" in args.modes:  # the env with split's K rewards, no learner
+            for k in (k for k in args.ks if k > 1):
+                case(f"{ENV_ALONE}, {k} rewards", k, "-", cfg(worlds, **split(k)), args.warmup)
         if not args.no_stock:
             case("one learner", 1, "stock fp32", cfg(worlds, baseline="human", bank="stock"), args.warmup)
         for k, precision, blocks, comp in itertools.product(args.ks, args.precisions, args.blocks_per_arm, args.compile):
@@ -186,14 +192,8 @@ def main() -> None:
             if "single" in args.modes:  # every arm's first step (its env-step capture) in the warm-up
                 case("ORSO single", k, learner,
                      cfg(worlds, candidates=subset(k), selector="round_robin", **learner_kw), args.warmup + k)
-            if "split" in args.modes and k not in split_rewards_timed:  # once per K: the env with its K rewards
-                split_rewards_timed.add(k)
-                case(f"{ENV_ALONE}, {k} rewards", k, "-",
-                     cfg(worlds, candidates=subset(k), mode="split", num_blocks=k, selector="round_robin"), args.warmup)
             if "split" in args.modes:
-                case("ORSO split", k, learner,
-                     cfg(worlds, candidates=subset(k), mode="split", num_blocks=k, selector="round_robin", **learner_kw),
-                     args.warmup)
+                case("ORSO split", k, learner, cfg(worlds, **split(k), **learner_kw), args.warmup)
     say(f"(all cases: {time.perf_counter() - t_start:.0f} s)")
 
 

@@ -68,8 +68,7 @@ def main() -> None:
         run.selection_step()
     T = cfg.ppo.num_steps_per_env
     head = (f"{args.task} {args.bank} {args.precision}{' compiled' if args.compile else ''} {args.mode} K={run.K} "
-            f"{args.num_envs} worlds on "
-            f"{torch.cuda.get_device_name()}")
+            f"{args.num_envs} worlds on {torch.cuda.get_device_name()}")
     timeline = Timeline()
     targets = ((run.bank, "act", "act"), (run.env, "step", "env.step"),
                (run.bank, "process_env_step", "process_env_step"), (run.bank, "compute_returns", "compute_returns"),
@@ -123,9 +122,7 @@ def main() -> None:
     torch.cuda.synchronize()
     t0 = time.perf_counter()
     with profile(activities=[ProfilerActivity.CPU, ProfilerActivity.CUDA]) as prof:
-        with torch.inference_mode():
-            for _ in range(T):
-                run.env.step(actions.uniform_(-1.0, 1.0))  # the wrapped step: its range is env.step
+        env_alone()  # through the wrapped step: its range is env.step
         torch.cuda.synchronize()
     wall = time.perf_counter() - t0
     print(f"\nthe env alone, {T} steps of uniform random actions (bench_train.py's reference): {wall * 1e3:.1f} ms")

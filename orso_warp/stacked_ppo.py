@@ -61,13 +61,13 @@ class StackedPPO:
         self.learning_rate[k] = float(self.cfg.learning_rate)
         self.old_std[k].fill_(1.0)
 
-    def _arm_mean(self, x: torch.Tensor, mask: torch.Tensor, mb_size: torch.Tensor) -> torch.Tensor:
+    @staticmethod
+    def _arm_mean(x: torch.Tensor, mask: torch.Tensor, in_arm: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
         """Per-arm mean (K,) of a per-row tensor (blocks, rows) of one minibatch, rows outside ``mask``
-        excluded; ``mb_size`` (K,): each arm's rows in that minibatch."""
-        # a dense (K, blocks) selection, not index_add: Inductor's CPU scatter into one arm miscompiles
-        in_arm = self.storage.u_arm[None, :] == self._arm_ids
-        s = (in_arm * (x * mask).sum(1)[None, :]).sum(1)
-        return s / mb_size.clamp(min=1).to(x.dtype)
+        excluded; ``in_arm`` (K, blocks): 1 where the block is the arm's; ``rows`` (K,): each arm's rows
+        in that minibatch (at least 1)."""
+        # a dense selection, not index_add: Inductor's CPU scatter into one arm miscompiles
+        return (in_arm * (x * mask).sum(1)[None, :]).sum(1) / rows
 
     def _permutations(self, permutation_fn: Callable[[int, int], torch.Tensor] | None) -> None:
         """Each arm's permutation of its L_k samples (rsl-rl draws one and reuses it every epoch)."""
@@ -103,6 +103,8 @@ class StackedPPO:
             mb_v, mb_ret = st.values.view(L)[idx], st.returns.view(L)[idx]
             mb_adv, mb_logp = st.advantages.view(L)[idx], st.logp.view(L)[idx]
             old_std = self.old_std[arm][:, None]
+            in_arm = (arm[None, :] == self._arm_ids).float()  # (K, blocks): the blocks of each arm
+            arm_rows = st.arm_mb_size.clamp(min=1).float()  # (K, nm): each arm's rows per minibatch
             self.loss_sums.zero_()
 
         adaptive = cfg.desired_kl is not None and cfg.schedule == "adaptive"
@@ -110,7 +112,7 @@ class StackedPPO:
             for i in range(nm):
                 loss, losses, kl_mean = self._minibatch_loss(
                     m.flat, mb_xa[i], mb_xc[i], mb_act[i], mb_mu[i], mb_v[i], mb_ret[i], mb_adv[i], mb_logp[i],
-                    mb_mask[i], st.arm_mb_size[:, i], old_std)
+                    mb_mask[i], in_arm, arm_rows[:, i], old_std)
                 (grad,) = torch.autograd.grad(loss, m.flat)
                 distributed.average_(grad)  # every rank holds every arm with the same slots (split mode too)
                 if adaptive:
@@ -128,11 +130,11 @@ class StackedPPO:
 
     def minibatch_loss(self, flat: torch.Tensor, xa: torch.Tensor, xc: torch.Tensor, act: torch.Tensor,
                        mu_old: torch.Tensor, v_old: torch.Tensor, ret: torch.Tensor, adv: torch.Tensor,
-                       logp_old: torch.Tensor, mask: torch.Tensor, mb_size: torch.Tensor, old_std: torch.Tensor
-                       ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """One minibatch (every tensor (blocks, rows, ...)): the loss summed over active arms (to
-        differentiate w.r.t. ``flat``), the (K, 3) value, surrogate and entropy losses, and each arm's
-        mean KL to its rollout policy (K,)."""
+                       logp_old: torch.Tensor, mask: torch.Tensor, in_arm: torch.Tensor, rows: torch.Tensor,
+                       old_std: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One minibatch (every tensor (blocks, rows, ...); ``in_arm`` and ``rows`` as ``_arm_mean`` takes
+        them): the loss summed over active arms (to differentiate w.r.t. ``flat``), the (K, 3) value,
+        surrogate and entropy losses, and each arm's mean KL to its rollout policy (K,)."""
         cfg, m, st = self.cfg, self.models, self.storage
         P = m.pieces(flat.index_select(0, st.u_arm))  # backward: one index_add
         mu = m.mlp("actor", P, xa)
@@ -142,15 +144,15 @@ class StackedPPO:
             var_ratio = (old_std / std).pow(2)
             t1 = ((mu_old - mu) / std).pow(2)
             kl = (0.5 * (var_ratio + t1 - 1 - var_ratio.log())).sum(-1)
-            kl_mean = self._arm_mean(kl, mask, mb_size)
+            kl_mean = self._arm_mean(kl, mask, in_arm, rows)
         ratio = torch.exp(log_prob(act, mu, std) - logp_old)
         surrogate = -adv * ratio
         surrogate_clipped = -adv * torch.clamp(ratio, 1.0 - cfg.clip_param, 1.0 + cfg.clip_param)
-        surrogate_loss = self._arm_mean(torch.max(surrogate, surrogate_clipped), mask, mb_size)
+        surrogate_loss = self._arm_mean(torch.max(surrogate, surrogate_clipped), mask, in_arm, rows)
         value_clipped = v_old + (values - v_old).clamp(-cfg.clip_param, cfg.clip_param)
         value_losses = (values - ret).pow(2)
         value_losses_clipped = (value_clipped - ret).pow(2)
-        value_loss = self._arm_mean(torch.max(value_losses, value_losses_clipped), mask, mb_size)
+        value_loss = self._arm_mean(torch.max(value_losses, value_losses_clipped), mask, in_arm, rows)
         entropy = (ENTROPY_CONST + m.arm_std(flat).log()).sum(-1)
         loss = surrogate_loss + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
         losses = torch.stack([value_loss, surrogate_loss, -entropy], 1).detach().double()

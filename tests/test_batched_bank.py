@@ -353,6 +353,18 @@ def _own_sampling_run(batched: BatchedArmBank, allocations, seed: int) -> list[d
     return out
 
 
+def _assert_runs_close(runs: list[list[dict]], states: list[list[dict]], rtol: float, atol: float) -> None:
+    for first, second in zip(*runs):
+        assert first.keys() == second.keys()
+        for k in first:
+            for name in first[k]:
+                assert second[k][name] == pytest.approx(first[k][name], rel=rtol, abs=atol), (k, name)
+    for sd_1, sd_2 in zip(*states):
+        for key in ("actor_state_dict", "critic_state_dict"):
+            for name in sd_1[key]:
+                torch.testing.assert_close(sd_2[key][name], sd_1[key][name], rtol=rtol, atol=atol)
+
+
 @cuda
 def test_cuda_graphs_match_eager():
     """Graph replay equals the eager CUDA path (same seeds: the graphs draw the same random numbers)."""
@@ -365,15 +377,7 @@ def test_cuda_graphs_match_eager():
         states.append([batched.arm_state_dict(k) for k in range(3)])
         if graphs:
             assert batched._g_update.graph is not None and batched._g_act.graph is not None
-    for eager, graphed in zip(*runs):
-        assert eager.keys() == graphed.keys()
-        for k in eager:
-            for name in eager[k]:
-                assert graphed[k][name] == pytest.approx(eager[k][name], rel=1e-4, abs=1e-5), (k, name)
-    for sd_e, sd_g in zip(*states):
-        for key in ("actor_state_dict", "critic_state_dict"):
-            for name in sd_e[key]:
-                torch.testing.assert_close(sd_g[key][name], sd_e[key][name], rtol=1e-4, atol=1e-5)
+    _assert_runs_close(runs, states, rtol=1e-4, atol=1e-5)
 
 
 @cuda
@@ -440,18 +444,6 @@ def test_rollout_and_update_have_no_host_round_trips():
 
 def _compiled_functions(batched: BatchedArmBank) -> list:
     return [batched._policy_sample, batched.ppo._minibatch_loss, batched.ppo._optimizer_step]
-
-
-def _assert_runs_close(runs: list[list[dict]], states: list[list[dict]], rtol: float, atol: float) -> None:
-    for first, second in zip(*runs):
-        assert first.keys() == second.keys()
-        for k in first:
-            for name in first[k]:
-                assert second[k][name] == pytest.approx(first[k][name], rel=rtol, abs=atol), (k, name)
-    for sd_1, sd_2 in zip(*states):
-        for key in ("actor_state_dict", "critic_state_dict"):
-            for name in sd_1[key]:
-                torch.testing.assert_close(sd_2[key][name], sd_1[key][name], rtol=rtol, atol=atol)
 
 
 def _compiled_against_eager(device: str, graphs: bool) -> None:
