@@ -218,9 +218,11 @@ L)
 M)
   # Issue 15: AllegroHand's human reward alone on the card for a whole call (Isaac Gym trains it for 5000
   # iterations of 16384 x 8 steps; 17 M env steps shared with three jobs reached no goal on 2026-12-20)
+  # (the summary line comes first, before the history: on 2026-12-20 tail -n 60 alone cut it off)
   mkdir -p runs
   bash -c "$(declare -f learn); learn allegro_hand 5000 25 ${LEARN_STOP:-520} 580" 2>&1 \
-    | grep -v "nefc overflow\|To disable the print" | tail -n 60 | tee "$out/learn_allegro.txt"
+    | grep -v "nefc overflow\|To disable the print" > runs/learn_allegro.txt
+  { grep "^allegro_hand {" runs/learn_allegro.txt; tail -n 60 runs/learn_allegro.txt; } | tee "$out/learn_allegro.txt"
   ;;
 O)
   # Issue 18: the torch.compile'd learner (learner_compile): its CUDA tests, the whole loop against the env loop
