@@ -222,7 +222,8 @@ M)
   mkdir -p runs
   bash -c "$(declare -f learn); learn allegro_hand 5000 25 ${LEARN_STOP:-520} 580" 2>&1 \
     | grep -v "nefc overflow\|To disable the print" > runs/learn_allegro.txt
-  { grep "^allegro_hand {" runs/learn_allegro.txt; tail -n 60 runs/learn_allegro.txt; } | tee "$out/learn_allegro.txt"
+  { grep "^allegro_hand {" runs/learn_allegro.txt; grep -v "^allegro_hand {" runs/learn_allegro.txt | tail -n 60; } \
+    | tee "$out/learn_allegro.txt"
   ;;
 O)
   # Issue 18: the torch.compile'd learner (learner_compile): its CUDA tests, the whole loop against the env loop
