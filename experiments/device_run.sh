@@ -30,20 +30,18 @@ card() {
 }
 curves() {  # task seed stop_after_s [n_iters [set [group_size]]]: measure (or continue) one curve set; the JSON
   # goes to OUT. set: "shipped" (rewards/<task>/, the default) or a folder name under experiments/candidate_sets/.
-  # group_size: the next group of candidates the committed JSON lacks (the library continues this machine's
-  # unfinished group in its run folder); a call at a time, the JSON committed after each
+  # group_size: the next group of candidates the committed JSON lacks; the library continues this machine's
+  # unfinished run (of the set, or of the group) in its run folder; a call at a time, the JSON committed after each
   python - "$@" <<'EOF'
 import sys
-from orso_warp.curves import CurvesConfig, default_run_dir, measure_curves
+from orso_warp.curves import CurvesConfig, measure_curves
 task, seed, stop = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
 n_iters = int(sys.argv[4]) if len(sys.argv) > 4 and sys.argv[4] != "-" else None
 cset = sys.argv[5] if len(sys.argv) > 5 else "shipped"
 group = int(sys.argv[6]) if len(sys.argv) > 6 else None
 cfg = CurvesConfig(task=task, seed=seed, n_iters=n_iters, stop_after_s=stop, progress=False, group_size=group,
                    candidates=None if cset == "shipped" else f"experiments/candidate_sets/{cset}")
-run = default_run_dir(cfg, None)  # a whole set's run: continued here after a stop (a group's: by the library)
-resume = str(run) if group is None and (run / "curves.json").is_file() else None
-r = measure_curves(cfg, resume=resume)
+r = measure_curves(cfg)  # an unfinished run of this set (or group) on this machine is continued
 print(task, seed, "iterations", r["iterations_done"], "/", r["n_iters"], "complete", r["complete"],
       "curves", len(r["curves"]), "of", len(r.get("set", r["curves"])), "wall", r["wall_time_s"])
 EOF

@@ -254,8 +254,7 @@ def run_curves(cmd: Curves) -> dict:
     unfinished = not all(g["complete"] for g in groups_of(record))
     missing = len(record.get("set", record["curves"])) - len(record["curves"])
     print(f"{len(record['curves'])} curves, {record['iterations_done']}/{record['n_iters']} iterations"
-          + ((" (incomplete: run the same command again to continue the group)" if cmd.group_size else
-              " (incomplete: --resume the run folder to continue)") if unfinished else "")
+          + (" (incomplete: run the same command again to continue)" if unfinished else "")
           + (f" ({missing} candidates to go: run again for the next group, with a new --run-dir or none)"
              if missing and not unfinished else ""))
     return record

@@ -9,7 +9,7 @@ seconds (``replay.py``).
 blocks of ``num_envs`` worlds each (K x num_envs worlds in one batch) and the round-robin selector,
 so every arm holds its own block of num_envs slots in every iteration: K independent full trainings,
 each what the candidate would get alone on num_envs worlds (the worlds and the arms' learners never
-interact). Being a run folder, it resumes with ``--resume`` and stops cleanly before a wall-clock
+interact). Being a run folder, it continues when its command is run again (or with ``--resume``) and stops cleanly before a wall-clock
 limit (``stop_after_s``), so a long measurement runs as several GPU jobs. Its compact result -- every
 arm's cs_j per iteration, with the run's provenance -- is a small JSON meant to be committed under
 ``experiments/results/``.
@@ -19,8 +19,9 @@ groups (``group_size``): each run trains the next few candidates the result file
 curves to it, so every job continues from the committed file. The file lists its groups (candidates,
 iterations, wall time, provenance); it is ``complete`` once every candidate of the set is in a complete
 group. Groups of one file must match in task, seed, iterations, worlds, PPO settings and card. Each
-group has its own run folder (runs/curves-<task>-<set>-s<seed>-<first candidate>); running the same
-command again after a stop or a kill continues the group's unfinished run there.
+group has its own run folder (runs/curves-<task>-<set>-s<seed>-<first candidate>; a whole set's:
+runs/curves-<task>-<set>-s<seed>); running the same command again after a stop or a kill continues the
+unfinished run there.
 """
 
 from __future__ import annotations
@@ -119,8 +120,8 @@ def default_run_dir(cfg: CurvesConfig, group: list[str] | None) -> Path:
 
 
 def unfinished_run_of(rd: RunDir, out: Path, group: list[str]) -> bool:
-    """Whether ``rd`` holds an interrupted measurement of this very group into this very file (running the
-    group's command again then continues it)."""
+    """Whether ``rd`` holds an interrupted measurement of these very candidates (a group, or the whole set)
+    into this very file (running the same command again then continues it)."""
     meta = _read(rd.path / "curves.json")
     if meta is None or meta.get("out") != str(out.resolve()):
         return False
@@ -221,8 +222,8 @@ def measure_curves(cfg: CurvesConfig, resume: str | None = None) -> dict:
         group = todo[: cfg.group_size] if cfg.group_size else names
         rd = RunDir(cfg.run_dir or default_run_dir(cfg, group if cfg.group_size else None))
         if rd.exists():  # before the set is written into it
-            if cfg.group_size and unfinished_run_of(rd, out, group):
-                log.info("continuing this group's interrupted run: %s", rd.path)
+            if unfinished_run_of(rd, out, group):
+                log.info("continuing this measurement's interrupted run: %s", rd.path)
                 return measure_curves(cfg, resume=str(rd.path))
             raise FileExistsError(f"{rd.path} already holds a run; use --resume or another --run-dir")
         folder = curve_set_folder(cfg, rd.create(), group)

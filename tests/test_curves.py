@@ -3,6 +3,7 @@ recorded curves with the loop's rules (hand-made curves with known answers)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -19,7 +20,8 @@ SHIPPED = Path(__file__).parents[1] / "rewards" / "cartpole"
 
 def test_curves_of_a_set_are_measured_resumably(tmp_path):
     """Every candidate (plus the human and sparse references) trains on its own block of worlds for
-    n_iters; a stop at the time limit leaves an incomplete record that a resume completes."""
+    n_iters; a stop at the time limit leaves an incomplete record that the same command, run again, completes
+    (a run folder holding another measurement is refused)."""
     folder = tmp_path / "set"
     folder.mkdir()
     (folder / "fast_cart.py").write_text((SHIPPED / "fast_cart.py").read_text())
@@ -29,7 +31,9 @@ def test_curves_of_a_set_are_measured_resumably(tmp_path):
     first = measure_curves(cfg)
     assert not first["complete"] and first["iterations_done"] < 5
     assert json.loads((tmp_path / "curves.json").read_text()) == first  # the partial record is kept
-    record = measure_curves(CurvesConfig(stop_after_s=None, progress=False), resume=str(tmp_path / "run"))
+    with pytest.raises(FileExistsError, match="already holds a run"):  # not this file's measurement
+        measure_curves(dataclasses.replace(cfg, out=str(tmp_path / "other.json")))
+    record = measure_curves(dataclasses.replace(cfg, stop_after_s=None))  # the same command, no time limit
     assert record["complete"] and record["iterations_done"] == 5
     assert set(record["curves"]) == {"fast_cart", "human", "task_metric"}
     assert record["human"] == "human" and record["sparse"] == "task_metric"
