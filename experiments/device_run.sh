@@ -4,7 +4,7 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
@@ -16,7 +16,7 @@
 # ant curve); N (humanoid curves, a group of 4 candidates a call: commit the JSON after each). A session whose
 # starts were refused until one short call is left (2026-12-21: every start refused, each refusal ~3 min of
 # device time): U (T, then Allegro's bench_sim; ~7 min). V (ant's live D3RB runs, single and split, for the
-# replay check; ~5 min) after S or U.
+# replay check; ~5 min) after S or U; W (V and T in one call, ~8 min) for a session with one work call.
 set -u
 out=${1:?out dir}
 part=${2:?part A, B or C}
@@ -79,6 +79,15 @@ allegro() {  # label ppo stop_s: AllegroHand's human-reward training (learn), it
     | grep -v "nefc overflow\|To disable the print" > "runs/learn_allegro$1.txt"
   { grep "^allegro_hand" "runs/learn_allegro$1.txt" | grep "{" | head -1
     grep -v "^allegro_hand" "runs/learn_allegro$1.txt" | tail -n 45; } | tee "$out/learn_allegro$1.txt"
+}
+live_ant() {  # mode: issue 14's live D3RB run on ant's shipped set (part V), continued if an earlier call stopped it
+  local r=runs/live-ant-d3rb-$1 f=experiments/results/live/ant_d3rb_$1.json
+  mkdir -p experiments/results/live
+  [ -f "$f" ] && return  # committed (or finished by an earlier call on this machine)
+  timeout ${LIVE_BOX:-280} python experiments/live_run.py experiments/results/curves/ant_shipped_s0.json \
+    --selector d3rb --mode $1 --budget 2 --bank batched --run-dir $r --out "$f" \
+    --stop-after-s $(( ${LIVE_BOX:-280} - 60 )) $([ -d $r ] && echo --resume) 2>&1 | tail -3 | tee -a "$out/live_ant.txt"
+  cp "$f" "$out/" 2>/dev/null
 }
 # Isaac Lab's rsl-rl AllegroHand settings (its allegro_hand agents/rsl_rl_ppo_cfg.py), as PPOConfig overrides
 ISAACLAB_ALLEGRO="{'entropy_coef': 0.005, 'learning_rate': 5e-4, 'desired_kl': 0.016, 'num_steps_per_env': 16, 'hidden_dims': (1024, 512, 256, 128)}"
@@ -322,15 +331,17 @@ V)
   # Issue 14: live ORSO runs on ant's shipped set (the replay check so far is cartpole's alone, where every arm
   # reaches 500): D3RB, budget 2, batched bank, single then split mode, one after the other (the single run's rate
   # is the report's wall-clock axis); each stops cleanly before its box and the next call continues it
-  mkdir -p experiments/results/live
-  for mode in single split; do
-    r=runs/live-ant-d3rb-$mode f=experiments/results/live/ant_d3rb_$mode.json
-    [ -f "$f" ] && continue  # committed (or finished by an earlier call on this machine)
-    timeout ${LIVE_BOX:-280} python experiments/live_run.py experiments/results/curves/ant_shipped_s0.json \
-      --selector d3rb --mode $mode --budget 2 --bank batched --run-dir $r --out "$f" \
-      --stop-after-s $(( ${LIVE_BOX:-280} - 60 )) $([ -d $r ] && echo --resume) 2>&1 | tail -3 | tee -a "$out/live_ant.txt"
-  done
-  cp experiments/results/live/ant_*.json "$out/" 2>/dev/null
+  live_ant single
+  live_ant split
+  ;;
+W)
+  # Parts V and T in one call (~8 min): V's single-mode run alone on the card (its rate is the report's
+  # wall-clock axis), then the humanoid's full training (T) beside V's split run (neither is a timing)
+  live_ant single
+  mkdir -p runs experiments/results/before_after
+  ba humanoid full 1000 10 ${HUMANOID_STOP:-270} &
+  live_ant split
+  wait
   ;;
 N)
   # Issue 14: humanoid's shipped curves, seed 0 (8 arms x 1000 iterations x 4096 worlds, ~2x the ant's cost per
