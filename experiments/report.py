@@ -251,29 +251,35 @@ SUMMARY_HEADER = [
 ]
 
 
-def live_report(results: Path) -> str:
-    """Live ORSO runs next to the replay of the same selector on the same candidates' curves."""
+def live_report(results: Path, groups: dict) -> str:
+    """Live ORSO runs next to the replay of the same selector on the same candidates' curves: every curve seed
+    of the live run's set (a live run trains its arms afresh, so the spread between curve seeds, not only
+    between replay seeds, is the noise it is to be within)."""
     files = sorted((results / "live").glob("*.json"))
     if not files:
         return "## Replay vs live\n\nNo live runs are committed yet (`experiments/live_run.py` on a GPU).\n"
-    lines = ["## Replay vs live", "", "| run | device | selector / mode | live final score | replay: mean ± 95% CI "
-             "| within? |", "|---|---|---|---|---|---|"]
+    lines = ["## Replay vs live", "", "The replay column pools 50 replay seeds on each complete curve seed of the live "
+             "run's set (same task, set and card as the curve file the run names).", "",
+             "| run | device | selector / mode | live final score | curve seeds | replay: mean ± 95% CI | within? |",
+             "|---|---|---|---|---|---|---|"]
     for path in files:
         live = json.loads(path.read_text())
         curves_path = ROOT / live["curves"]
-        if not curves_path.is_file():
-            lines.append(f"| {path.stem} | | | {live['summary']['task_score']} | curves {live['curves']} missing | |")
+        sets = next(([cs for _, cs in entries] for entries in groups.values()
+                     if any(p.resolve() == curves_path.resolve() for p, _ in entries)), None)
+        if sets is None:
+            lines.append(f"| {path.stem} | | | {live['summary']['task_score']} | | curves {live['curves']} missing "
+                         "or incomplete | |")
             continue
-        cs = CurveSet(json.loads(curves_path.read_text()))
-        b = live["summary"]["env_steps"] / (cs.n_iters * cs.env_steps_per_iter)
-        runs = [replay(cs, live["selector"], b, seed=s) for s in range(50)]
-        finals = np.array([r.score["eval"][-1] for r in runs])
+        b = live["summary"]["env_steps"] / (sets[0].n_iters * sets[0].env_steps_per_iter)
+        finals = np.array([r.score["eval"][-1] for _, r in replays(sets, live["selector"], b, seeds=50)])
         mu, h = mean_ci(finals)
         lo, hi = np.percentile(finals, [2.5, 97.5])
         score = live["summary"]["task_score"]
         inside = lo <= score <= hi
         lines.append(f"| {path.stem} | {live['provenance']['device']} | {live['selector']} / {live['mode']} | "
-                     f"{score:.4g} | {mu:.4g} ± {h:.2g} (2.5-97.5%: {lo:.4g}-{hi:.4g}) | {'yes' if inside else 'no'} |")
+                     f"{score:.4g} | {len(sets)} | {mu:.4g} ± {h:.2g} (2.5-97.5%: {lo:.4g}-{hi:.4g}) | "
+                     f"{'yes' if inside else 'no'} |")
     return "\n".join(lines) + "\n"
 
 
@@ -362,7 +368,7 @@ def main(argv: list[str] | None = None) -> None:
                   "selectors.", ""]
         parts += SUMMARY_HEADER + summary + [""]
     parts += sections
-    parts.append(live_report(args.results))
+    parts.append(live_report(args.results, groups))
     parts.append(before_after_report(args.results, plot_dir, args.docs, {key[0] for key in groups}))
     (args.docs / "results.md").write_text("\n".join(parts))
     print(f"wrote {args.docs / 'results.md'} ({len(groups)} curve groups)")

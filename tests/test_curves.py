@@ -166,6 +166,17 @@ def test_report_builds_results_page_from_curve_files(tmp_path):
     assert "No live runs are committed yet" in page
     assert "the curve run's own rate" in page  # the wall-clock axis, without a live single-mode run
 
+    # a live run naming seed 0's file is checked against the replays of both curve seeds of its set
+    (results / "live").mkdir()
+    live = {"curves": str(results / "curves" / "toy_shipped_s0.json"), "selector": "d3rb", "mode": "split",
+            "provenance": {"device": "CPU test"}, "summary": {"task_score": 1.1, "env_steps": 3 * 200 * 10}}
+    (results / "live" / "toy_d3rb_split.json").write_text(json.dumps(live))
+    report.main(["--seeds", "3", "--results", str(results), "--docs", str(docs)])
+    row = next(line for line in (docs / "results.md").read_text().splitlines() if line.startswith("| toy_d3rb_split"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1:5] == ["CPU test", "d3rb / split", "1.1", "2"]  # device, selector / mode, score, curve seeds
+    assert cells[6] in ("yes", "no") and "2.5-97.5%" in cells[5]
+
 
 def test_report_ratio_is_a_bound_where_a_method_never_reaches_the_human_level():
     """naive / ORSO env steps: a number where both get there, a bound where one does not within B (it would
