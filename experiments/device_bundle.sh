@@ -12,7 +12,6 @@ root=$(git rev-parse --show-toplevel)
 cd "$root"
 shared=${ORSO_DEVICE_SHARED:-$root/../shared/device}
 cache=${ORSO_BUNDLE_CACHE:-$HOME/.cache/orso-device-bundle-lock}
-chunk=${ORSO_BUNDLE_CHUNK:-45000000}
 # What the host image lacks (it has torch, numpy, onnx, matplotlib, tensorboard, rich), with tyro for the CLI.
 names=(mujoco mujoco-core mujoco-warp absl-py etils rsl-rl-lib tensordict pyvers gymnasium cloudpickle
        farama-notifications mcap lz4 zstandard foxglove-sdk gitpython gitdb smmap tyro docstring-parser typeguard)
@@ -39,6 +38,13 @@ for w in "$cache"/wheels/*.whl; do case "$w" in *warp_lang-*) ;; *) cp "$w" "$st
 cp "$cache/warp_nobin.tgz" "$cache/warp.so.xz" "$stage/b/"
 tar cf "$stage/bundle.tar" -C "$stage/b" .
 rm -rf "$root"/.dev[0-9]
+# As few parts as a call can carry (each device call may carry 64 MiB, the working tree that travels with it
+# included: every part is a call before the work starts, and the machine stays warm ~30 s between calls)
+tree=$(git ls-files -z --cached --others --exclude-standard | xargs -0 stat -c %s 2>/dev/null | awk '{s+=$1} END {print s+0}')
+room=$(( 64 * 1048576 - tree - 1048576 ))  # a MiB to spare for what the tree gains before the calls
+total=$(stat -c %s "$stage/bundle.tar")
+n=$(( (total + room - 1) / room ))
+chunk=${ORSO_BUNDLE_CHUNK:-$(( (total + n - 1) / n ))}
 split -b "$chunk" -d -a 1 "$stage/bundle.tar" "$stage/part."
 n=$(ls "$stage"/part.* | wc -l)
 i=1
