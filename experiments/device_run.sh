@@ -80,12 +80,13 @@ allegro() {  # label ppo stop_s: AllegroHand's human-reward training (learn), it
   { grep "^allegro_hand" "runs/learn_allegro$1.txt" | grep "{" | head -1
     grep -v "^allegro_hand" "runs/learn_allegro$1.txt" | tail -n 45; } | tee "$out/learn_allegro$1.txt"
 }
-live_ant() {  # mode: issue 14's live D3RB run on ant's shipped set (part V), continued if an earlier call stopped it
+live_ant() {  # mode budget: issue 14's live D3RB run on ant's shipped set (part V), continued if an earlier call
+  # stopped it. A split run's budget B is B x n_iters iterations of all its blocks (8 x the worlds of a single run)
   local r=runs/live-ant-d3rb-$1 f=experiments/results/live/ant_d3rb_$1.json
   mkdir -p experiments/results/live
   [ -f "$f" ] && return  # committed (or finished by an earlier call on this machine)
   timeout ${LIVE_BOX:-280} python experiments/live_run.py experiments/results/curves/ant_shipped_s0.json \
-    --selector d3rb --mode $1 --budget 2 --bank batched --run-dir $r --out "$f" \
+    --selector d3rb --mode $1 --budget $2 --bank batched --run-dir $r --out "$f" \
     --stop-after-s $(( ${LIVE_BOX:-280} - 60 )) $([ -d $r ] && echo --resume) 2>&1 | tail -3 | tee -a "$out/live_ant.txt"
   cp "$f" "$out/" 2>/dev/null
 }
@@ -329,18 +330,18 @@ U)
   ;;
 V)
   # Issue 14: live ORSO runs on ant's shipped set (the replay check so far is cartpole's alone, where every arm
-  # reaches 500): D3RB, budget 2, batched bank, single then split mode, one after the other (the single run's rate
+  # reaches 500): D3RB, batched bank, single (budget 2) then split (budget 1) mode, one after the other (the single run's rate
   # is the report's wall-clock axis); each stops cleanly before its box and the next call continues it
-  live_ant single
-  live_ant split
+  live_ant single 2  # 98 M env steps, ~60 s on an H100
+  live_ant split 1   # 393 M env steps (8 blocks), ~130 s
   ;;
 W)
   # Parts V and T in one call (~8 min): V's single-mode run alone on the card (its rate is the report's
   # wall-clock axis), then the humanoid's full training (T) beside V's split run (neither is a timing)
-  live_ant single
+  live_ant single 2
   mkdir -p runs experiments/results/before_after
   ba humanoid full 1000 10 ${HUMANOID_STOP:-270} &
-  live_ant split
+  LIVE_BOX=${LIVE_BOX:-330} live_ant split 1
   wait
   ;;
 N)
