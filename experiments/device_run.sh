@@ -4,7 +4,7 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
@@ -16,7 +16,8 @@
 # ant curve); N (humanoid curves, a group of 4 candidates a call: commit the JSON after each). A session whose
 # starts were refused until one short call is left (2026-12-21: every start refused, each refusal ~3 min of
 # device time): U (T, then Allegro's bench_sim; ~7 min). V (ant's live D3RB runs, single and split, for the
-# replay check; ~5 min) after S or U; W (V and T in one call, ~8 min) for a session with one work call.
+# replay check; ~5 min) after S or U; W (V and T in one call, ~8 min) for a session with one work call; X (V's single-mode run, then Allegro's
+# bench_sim; ~4 min) for one with less.
 set -u
 out=${1:?out dir}
 part=${2:?part A, B or C}
@@ -334,6 +335,13 @@ V)
   # is the report's wall-clock axis); each stops cleanly before its box and the next call continues it
   live_ant single 2  # 98 M env steps, ~60 s on an H100
   live_ant split 1   # 393 M env steps (8 blocks), ~130 s
+  ;;
+X)
+  # For a session left with ~4 minutes of the card: V's single-mode run (issue 14), then Allegro's bench_sim on
+  # the re-posed scene (issue 15)
+  live_ant single 2
+  timeout 110 python experiments/bench_sim.py --tasks allegro_hand --worlds 4096 8192 --steps 200 2>&1 \
+    | grep -v Warning | tee "$out/bench_sim_allegro.txt"
   ;;
 W)
   # Parts V and T in one call (~8 min): V's single-mode run alone on the card (its rate is the report's
