@@ -259,16 +259,19 @@ def live_report(results: Path, groups: dict) -> str:
     if not files:
         return "## Replay vs live\n\nNo live runs are committed yet (`experiments/live_run.py` on a GPU).\n"
     lines = ["## Replay vs live", "", "The replay column pools 50 replay seeds on each complete curve seed of the live "
-             "run's set (same task, set and card as the curve file the run names).", "",
-             "| run | device | selector / mode | live final score | curve seeds | replay: mean ± 95% CI | within? |",
-             "|---|---|---|---|---|---|---|"]
+             "run's set (same task, set and card as the curve file the run names), each replayed for the live "
+             "run's env steps (counted in full trainings of one arm: a split run's budget B trains all its blocks "
+             "for B x n_iters iterations).", "",
+             "| run | device | selector / mode | env steps (full trainings) | live final score | curve seeds "
+             "| replay: mean ± 95% CI | within? |",
+             "|---|---|---|---|---|---|---|---|"]
     for path in files:
         live = json.loads(path.read_text())
         curves_path = ROOT / live["curves"]
         sets = next(([cs for _, cs in entries] for entries in groups.values()
                      if any(p.resolve() == curves_path.resolve() for p, _ in entries)), None)
         if sets is None:
-            lines.append(f"| {path.stem} | | | {live['summary']['task_score']} | | curves {live['curves']} missing "
+            lines.append(f"| {path.stem} | | | | {live['summary']['task_score']} | | curves {live['curves']} missing "
                          "or incomplete | |")
             continue
         b = live["summary"]["env_steps"] / (sets[0].n_iters * sets[0].env_steps_per_iter)
@@ -278,7 +281,7 @@ def live_report(results: Path, groups: dict) -> str:
         score = live["summary"]["task_score"]
         inside = lo <= score <= hi
         lines.append(f"| {path.stem} | {live['provenance']['device']} | {live['selector']} / {live['mode']} | "
-                     f"{score:.4g} | {len(sets)} | {mu:.4g} ± {h:.2g} (2.5-97.5%: {lo:.4g}-{hi:.4g}) | "
+                     f"{b:.3g} | {score:.4g} | {len(sets)} | {mu:.4g} ± {h:.2g} (2.5-97.5%: {lo:.4g}-{hi:.4g}) | "
                      f"{'yes' if inside else 'no'} |")
     return "\n".join(lines) + "\n"
 

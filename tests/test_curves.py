@@ -174,8 +174,8 @@ def test_report_builds_results_page_from_curve_files(tmp_path):
     report.main(["--seeds", "3", "--results", str(results), "--docs", str(docs)])
     row = next(line for line in (docs / "results.md").read_text().splitlines() if line.startswith("| toy_d3rb_split"))
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[1:5] == ["CPU test", "d3rb / split", "1.1", "2"]  # device, selector / mode, score, curve seeds
-    assert cells[6] in ("yes", "no") and "2.5-97.5%" in cells[5]
+    assert cells[1:6] == ["CPU test", "d3rb / split", "3", "1.1", "2"]  # device, selector / mode, B, score, seeds
+    assert cells[7] in ("yes", "no") and "2.5-97.5%" in cells[6]
 
 
 def test_report_ratio_is_a_bound_where_a_method_never_reaches_the_human_level():
