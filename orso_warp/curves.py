@@ -9,8 +9,8 @@ seconds (``replay.py``).
 blocks of ``num_envs`` worlds each (K x num_envs worlds in one batch) and the round-robin selector,
 so every arm holds its own block of num_envs slots in every iteration: K independent full trainings,
 each what the candidate would get alone on num_envs worlds (the worlds and the arms' learners never
-interact). Being a run folder, it continues when its command is run again (or with ``--resume``) and stops cleanly before a wall-clock
-limit (``stop_after_s``), so a long measurement runs as several GPU jobs. Its compact result -- every
+interact). Being a run folder, it continues when its command is run again (or with ``--resume``) and
+stops cleanly before a wall-clock limit (``stop_after_s``), so a long measurement runs as several GPU jobs. Its compact result -- every
 arm's cs_j per iteration, with the run's provenance -- is a small JSON meant to be committed under
 ``experiments/results/``.
 
@@ -78,19 +78,10 @@ def orso_config(cfg: CurvesConfig, folder: Path, num_candidates: int, run_dir: s
 
 def result(run) -> dict:
     """The compact record of a (possibly partial) measurement: every arm's cs_j per iteration."""
-    cfg = run.cfg
-    per_arm = cfg.num_envs // cfg.num_blocks
     prov = json.loads(run.rd.provenance.read_text()) if run.rd.provenance.is_file() else None
-    return {
-        "task": run.task.name,
-        "metric": run.task.metric_doc,
-        "metric_reduction": run.task.metric_reduction,
-        "num_envs": per_arm,
-        "n_iters": cfg.n_iters,
-        "env_steps_per_iter": per_arm * cfg.ppo.num_steps_per_env,
-        "seed": cfg.seed,
-        "ppo": cfg.ppo.to_dict(),
-        "learner_precision": cfg.learner_precision,  # files without it: fp32 (before tf32 became the default)
+    what = {"task": run.task.name, "metric": run.task.metric_doc, "metric_reduction": run.task.metric_reduction}
+    how = settings(run.cfg)  # files without learner_precision: fp32 (before tf32 became the default)
+    return what | how | {
         "human": HUMAN,
         "sparse": SPARSE,
         "complete": run.total_env_steps >= run.budget_env_steps,
@@ -188,13 +179,27 @@ def _read(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
+def settings(oc: OrsoConfig) -> dict:
+    """The ``MATCHING`` fields of a measurement run's (task-resolved) config, as its result records them."""
+    per_arm = oc.num_envs // oc.num_blocks
+    return json_safe({"task": get_task(oc.task).name, "seed": oc.seed, "n_iters": oc.n_iters, "num_envs": per_arm,
+                      "env_steps_per_iter": per_arm * oc.ppo.num_steps_per_env, "ppo": oc.ppo.to_dict(),
+                      "learner_precision": oc.learner_precision})
+
+
 def requested(cfg: CurvesConfig, names: list[str]) -> dict:
     """The ``MATCHING`` fields a new run of ``cfg`` would record (before it is built: no card)."""
-    task = get_task(cfg.task)
-    oc = orso_config(cfg, Path("."), len(names), "unused").for_task(task)
-    return json_safe({"task": task.name, "seed": oc.seed, "n_iters": oc.n_iters, "num_envs": cfg.num_envs,
-                      "env_steps_per_iter": cfg.num_envs * oc.ppo.num_steps_per_env, "ppo": oc.ppo.to_dict(),
-                      "learner_precision": oc.learner_precision})
+    return settings(orso_config(cfg, Path("."), len(names), "unused").for_task(get_task(cfg.task)))
+
+
+def check_same_run(rd: RunDir, asked: dict) -> None:
+    """An interrupted run is continued only with the settings it was started with (a resume would keep its
+    own and ignore the new ones)."""
+    saved = settings(OrsoConfig.from_dict(json.loads(rd.config.read_text()), rd.config))
+    diffs = [k for k in MATCHING if saved.get(k) != asked.get(k)]
+    if diffs:
+        raise ValueError(f"{rd.path} holds this measurement's interrupted run, started with other settings "
+                         f"({', '.join(diffs)}): repeat its own settings to continue it, or pass another --run-dir")
 
 
 def measure_curves(cfg: CurvesConfig, resume: str | None = None) -> dict:
@@ -223,6 +228,7 @@ def measure_curves(cfg: CurvesConfig, resume: str | None = None) -> dict:
         rd = RunDir(cfg.run_dir or default_run_dir(cfg, group if cfg.group_size else None))
         if rd.exists():  # before the set is written into it
             if unfinished_run_of(rd, out, group):
+                check_same_run(rd, asked)
                 log.info("continuing this measurement's interrupted run: %s", rd.path)
                 return measure_curves(cfg, resume=str(rd.path))
             raise FileExistsError(f"{rd.path} already holds a run; use --resume or another --run-dir")

@@ -21,7 +21,7 @@ SHIPPED = Path(__file__).parents[1] / "rewards" / "cartpole"
 def test_curves_of_a_set_are_measured_resumably(tmp_path):
     """Every candidate (plus the human and sparse references) trains on its own block of worlds for
     n_iters; a stop at the time limit leaves an incomplete record that the same command, run again, completes
-    (a run folder holding another measurement is refused)."""
+    (a run folder holding another measurement, or this one with other settings, is refused)."""
     folder = tmp_path / "set"
     folder.mkdir()
     (folder / "fast_cart.py").write_text((SHIPPED / "fast_cart.py").read_text())
@@ -33,6 +33,8 @@ def test_curves_of_a_set_are_measured_resumably(tmp_path):
     assert json.loads((tmp_path / "curves.json").read_text()) == first  # the partial record is kept
     with pytest.raises(FileExistsError, match="already holds a run"):  # not this file's measurement
         measure_curves(dataclasses.replace(cfg, out=str(tmp_path / "other.json")))
+    with pytest.raises(ValueError, match=r"other settings \(n_iters\)"):  # a resume would ignore the new n_iters
+        measure_curves(dataclasses.replace(cfg, n_iters=6))
     record = measure_curves(dataclasses.replace(cfg, stop_after_s=None))  # the same command, no time limit
     assert record["complete"] and record["iterations_done"] == 5
     assert set(record["curves"]) == {"fast_cart", "human", "task_metric"}
