@@ -231,7 +231,8 @@ def measure_curves(cfg: CurvesConfig, resume: str | None = None) -> dict:
                 check_same_run(rd, asked)
                 log.info("continuing this measurement's interrupted run: %s", rd.path)
                 return measure_curves(cfg, resume=str(rd.path))
-            raise FileExistsError(f"{rd.path} already holds a run; use --resume or another --run-dir")
+            raise FileExistsError(f"{rd.path} already holds a run of another measurement (other candidates or "
+                                  "another result file): pass another --run-dir, or --resume that run")
         folder = curve_set_folder(cfg, rd.create(), group)
         atomic_write_json(rd.path / "curves.json", {"out": str(out.resolve()), "set": names, "group": group})
         run = Orso(orso_config(cfg, folder, len(candidate_files(folder)), str(rd.path)), rd)
