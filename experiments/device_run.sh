@@ -8,16 +8,16 @@
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
-# P-X were written on 2026-12-20/21 for sessions that got no machine (every start refused, each refusal ~1.5-3
-# min of device time: try a pool once its stated wait is over, not more often). Next, by the device time left
-# (device_bundle.sh packs two parts: the first call stashes .dev1, the second carries .dev2 and the work): ~25 min, P (the compiled learner's CUDA tests, with and without graphs, then
-# split K = 1, 8, 16 compiled at N = 10; TESTS_ONLY=1: the tests alone, ~3 min), S (Allegro's bench_sim on the
-# re-posed scene, then the humanoid's full human-reward training beside Allegro with Isaac Lab's rsl-rl
-# settings, ~9 min) and V (ant's live D3RB runs, single and split, for the replay check, ~5 min); with one work
-# call, W (V, then T beside V's split run, ~8 min); with ~4 min, X (V's single-mode run, then Allegro's
-# bench_sim). U (T, then Allegro's bench_sim, ~7 min), T (the humanoid alone, ~4 min) and Q (Allegro bench_sim +
-# part M's A/B of both settings) are the pieces. Later: R (the compiled learner's ant curve), N (humanoid
-# curves, a group of 4 candidates a call: commit the JSON after each).
+# P-X were written on 2026-12-20/21 for sessions that got no machine (every start refused, each refusal ~1.5-3 min
+# of device time: try a pool once its stated wait is over, not more often). device_bundle.sh packs two parts: the
+# first call stashes .dev1, the second carries .dev2 and the work. Next, by the device time left: ~25 min, P (the
+# compiled learner's CUDA tests, with and without graphs, then split K = 1, 8, 16 compiled at N = 10; TESTS_ONLY=1:
+# the tests alone, ~3 min), S (Allegro's bench_sim on the re-posed scene, then the humanoid's full human-reward
+# training beside Allegro with Isaac Lab's rsl-rl settings, ~9 min) and V (ant's live D3RB runs, single and split,
+# for the replay check, ~5 min); with one work call, W (V, then T beside V's split run, ~8 min); with ~4 min, X (V's
+# single-mode run, then Allegro's bench_sim). U (T, then Allegro's bench_sim, ~7 min), T (the humanoid alone, ~4
+# min) and Q (Allegro bench_sim + part M's A/B of both settings) are the pieces. Later: R (the compiled learner's
+# ant curve), N (humanoid curves, a group of 4 candidates a call: commit the JSON after each).
 set -u
 out=${1:?out dir}
 part=${2:?part A, B or C}
@@ -331,8 +331,8 @@ U)
   ;;
 V)
   # Issue 14: live ORSO runs on ant's shipped set (the replay check so far is cartpole's alone, where every arm
-  # reaches 500): D3RB, batched bank, single (budget 2) then split (budget 1) mode, one after the other (the single run's rate
-  # is the report's wall-clock axis); each stops cleanly before its box and the next call continues it
+  # reaches 500): D3RB, batched bank, single (budget 2) then split (budget 1) mode, one after the other (the
+  # single run's rate is the report's wall-clock axis); each stops cleanly before its box, the next call continues it
   live_ant single 2  # 98 M env steps, ~60 s on an H100
   live_ant split 1   # 393 M env steps (8 blocks), ~130 s
   ;;
