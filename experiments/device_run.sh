@@ -91,6 +91,10 @@ live_ant() {  # mode budget: issue 14's live D3RB run on ant's shipped set (part
     --stop-after-s $(( ${LIVE_BOX:-280} - 60 )) $([ -d $r ] && echo --resume) 2>&1 | tail -3 | tee -a "$out/live_ant.txt"
   cp "$f" "$out/" 2>/dev/null
 }
+allegro_bench() {  # issue 15: AllegroHand's bench_sim at 4096 and 8192 worlds (overflows, env loop vs physics only)
+  timeout 110 python experiments/bench_sim.py --tasks allegro_hand --worlds 4096 8192 --steps 200 2>&1 \
+    | grep -v Warning | tee "$out/bench_sim_allegro.txt"
+}
 # Isaac Lab's rsl-rl AllegroHand settings (its allegro_hand agents/rsl_rl_ppo_cfg.py), as PPOConfig overrides
 ISAACLAB_ALLEGRO="{'entropy_coef': 0.005, 'learning_rate': 5e-4, 'desired_kl': 0.016, 'num_steps_per_env': 16, 'hidden_dims': (1024, 512, 256, 128)}"
 card | tee "$out/card_$part.txt"
@@ -293,8 +297,7 @@ P)
 Q)
   # Issue 15 on the re-posed AllegroHand scene: bench_sim at 4096 and 8192 worlds (overflows, env loop vs
   # physics only), then the human reward's learning check (part M) for the rest of the call
-  timeout 110 python experiments/bench_sim.py --tasks allegro_hand --worlds 4096 8192 --steps 200 2>&1 \
-    | grep -v Warning | tee "$out/bench_sim_allegro.txt"
+  allegro_bench
   LEARN_STOP=${LEARN_STOP:-360} ALLEGRO_AB=1 bash "$0" "$out" M
   ;;
 R)
@@ -309,8 +312,7 @@ S)
   # One call for a session with ~10 minutes of the card: issue 15's Allegro bench_sim alone on the card, then two
   # trainings sharing it (learning curves, not timings): issue 14's humanoid human reward for its whole n_iters,
   # and the Allegro human reward with Isaac Lab's rsl-rl AllegroHand settings (part M's second arm)
-  timeout 110 python experiments/bench_sim.py --tasks allegro_hand --worlds 4096 8192 --steps 200 2>&1 \
-    | grep -v Warning | tee "$out/bench_sim_allegro.txt"
+  allegro_bench
   mkdir -p runs experiments/results/before_after
   ba humanoid full 1000 10 ${HUMANOID_STOP:-330} &
   allegro _isaaclab "$ISAACLAB_ALLEGRO" "${LEARN_STOP:-330}"
@@ -326,8 +328,7 @@ U)
   # For a session left with one short work call (~7 min): issue 14's humanoid human reward for its whole
   # n_iters alone on the card (part T), then issue 15's Allegro bench_sim on the re-posed scene (part S's first job)
   bash "$0" "$out" T
-  timeout 110 python experiments/bench_sim.py --tasks allegro_hand --worlds 4096 8192 --steps 200 2>&1 \
-    | grep -v Warning | tee "$out/bench_sim_allegro.txt"
+  allegro_bench
   ;;
 V)
   # Issue 14: live ORSO runs on ant's shipped set (the replay check so far is cartpole's alone, where every arm
@@ -340,8 +341,7 @@ X)
   # For a session left with ~4 minutes of the card: V's single-mode run (issue 14), then Allegro's bench_sim on
   # the re-posed scene (issue 15)
   live_ant single 2
-  timeout 110 python experiments/bench_sim.py --tasks allegro_hand --worlds 4096 8192 --steps 200 2>&1 \
-    | grep -v Warning | tee "$out/bench_sim_allegro.txt"
+  allegro_bench
   ;;
 W)
   # Parts V and T in one call (~8 min): V's single-mode run alone on the card (its rate is the report's

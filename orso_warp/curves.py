@@ -10,9 +10,9 @@ blocks of ``num_envs`` worlds each (K x num_envs worlds in one batch) and the ro
 so every arm holds its own block of num_envs slots in every iteration: K independent full trainings,
 each what the candidate would get alone on num_envs worlds (the worlds and the arms' learners never
 interact). Being a run folder, it continues when its command is run again (or with ``--resume``) and
-stops cleanly before a wall-clock limit (``stop_after_s``), so a long measurement runs as several GPU jobs. Its compact result -- every
-arm's cs_j per iteration, with the run's provenance -- is a small JSON meant to be committed under
-``experiments/results/``.
+stops cleanly before a wall-clock limit (``stop_after_s``), so a long measurement runs as several GPU
+jobs. Its compact result -- every arm's cs_j per iteration, with the run's provenance -- is a small JSON
+meant to be committed under ``experiments/results/``.
 
 A set too long for one GPU job (or one machine: a lost machine loses its run folder) is measured in
 groups (``group_size``): each run trains the next few candidates the result file lacks and adds their
@@ -124,6 +124,11 @@ MATCHING = ("task", "seed", "n_iters", "num_envs", "env_steps_per_iter", "ppo", 
 """What the groups of one curve file share (and the card, in each group's provenance)."""
 
 
+def differing(a: dict, b: dict) -> list[str]:
+    """The ``MATCHING`` fields in which two measurements' records (or settings) differ."""
+    return [k for k in MATCHING if a.get(k) != b.get(k)]
+
+
 def groups_of(record: dict) -> list[dict]:
     """The measurement runs a curve file holds (a file written before groups existed is one run)."""
     if "groups" in record:
@@ -143,7 +148,7 @@ def measured_names(record: dict | None) -> set[str]:
 def check_matches(existing: dict, new: dict, names: list[str], out: Path) -> None:
     """A group joins a curve file only if it is of the same set, measured the same way on the same card
     (curves of two cards are never mixed in one comparison)."""
-    diffs = [k for k in MATCHING if existing.get(k) != new.get(k)]
+    diffs = differing(existing, new)
     if set(existing.get("set", existing["curves"])) != set(names):
         diffs.append("the candidate set")
     card = lambda r: (r.get("provenance") or {}).get("device")  # noqa: E731
@@ -196,7 +201,7 @@ def check_same_run(rd: RunDir, asked: dict) -> None:
     """An interrupted run is continued only with the settings it was started with (a resume would keep its
     own and ignore the new ones)."""
     saved = settings(OrsoConfig.from_dict(json.loads(rd.config.read_text()), rd.config))
-    diffs = [k for k in MATCHING if saved.get(k) != asked.get(k)]
+    diffs = differing(saved, asked)
     if diffs:
         raise ValueError(f"{rd.path} holds this measurement's interrupted run, started with other settings "
                          f"({', '.join(diffs)}): repeat its own settings to continue it, or pass another --run-dir")
@@ -219,7 +224,7 @@ def measure_curves(cfg: CurvesConfig, resume: str | None = None) -> dict:
         asked = requested(cfg, names)
         if existing is not None and cfg.group_size:  # settings refused before anything is built; the card below
             check_matches(existing, asked, names, out)
-        same = existing is not None and all(existing.get(k) == v for k, v in asked.items())
+        same = existing is not None and not differing(existing, asked)
         todo = [n for n in names if not same or n not in measured_names(existing)]
         if not todo:
             log.info("every candidate of the set is measured already: %s", out)
