@@ -14,6 +14,7 @@ and times whole selection steps (``--iters-per-step`` PPO iterations each) after
     python experiments/bench_train.py --precisions fp32 tf32 --worlds 4096
     python experiments/bench_train.py --worlds 4096 --ks 1 8 --blocks-per-arm 4 16 32 --no-stock   # block shapes
     python experiments/bench_train.py --worlds 4096 --ks 1 8 --compile off on --no-stock   # torch.compile
+    python experiments/bench_train.py --worlds 4096 --ks 1 8 --fused off on --no-stock   # fused rollout steps
     python experiments/bench_train.py --task cartpole --worlds 256 --ks 1 4 --steps 2   # CPU smoke
     python experiments/bench_train.py --worlds 4096 --ks 1 8 --iters-per-step 0   # N as a training runs (n_iters // 100)
     torchrun --nproc-per-node 4 experiments/bench_train.py --task ant   # one run over 4 GPUs (--worlds each)
@@ -96,6 +97,9 @@ def time_case(cfg: OrsoConfig, steps: int, warmup: int, env_alone: bool = False)
         errors = run.bank.compile_errors() if cfg.learner_compile else {}
         if errors:  # a compiled case that ran eagerly would time the eager learner under the compiled label
             raise RuntimeError(f"torch.compile fell back to eager: {errors}")
+        errors = run.env.step_capture_errors()
+        if errors:  # so would a case whose env step (fused or not) could not be captured
+            raise RuntimeError(f"an env step graph fell back to eager: {errors}")
         return rate
     finally:
         run.close()
@@ -113,6 +117,8 @@ def main() -> None:
                    help="the batched bank's blocks per arm (its matmuls' shapes: rows per block ~ N / (blocks x K))")
     p.add_argument("--compile", nargs="+", default=["off"], choices=("off", "on"),
                    help="OrsoConfig.learner_compile of the batched cases (on: torch.compile'd policy step and minibatch)")
+    p.add_argument("--fused", nargs="+", default=["off"], choices=("off", "on"),
+                   help="OrsoConfig.fused_rollout of the batched cases (on: the bank's rollout inside the env step's graphs)")
     p.add_argument("--no-stock", action="store_true", help="skip the one-stock-learner reference case")
     p.add_argument("--steps", type=int, default=4, help="timed selection steps")
     p.add_argument("--iters-per-step", type=int, default=1,
@@ -188,11 +194,12 @@ def main() -> None:
                 case(f"{ENV_ALONE}, {k} rewards", k, "-", cfg(worlds, **split(k)), args.warmup)
         if not args.no_stock:
             case("one learner", 1, "stock fp32", cfg(worlds, baseline="human", bank="stock"), args.warmup)
-        for k, precision, blocks, comp in itertools.product(args.ks, args.precisions, args.blocks_per_arm, args.compile):
+        for k, precision, blocks, comp, fused in itertools.product(args.ks, args.precisions, args.blocks_per_arm,
+                                                                   args.compile, args.fused):
             slot_storage.BLOCKS_PER_ARM = blocks  # read when each case builds its bank
             learner = (f"batched {precision}" + (f", {blocks} blocks/arm" if len(args.blocks_per_arm) > 1 else "")
-                       + (", compiled" if comp == "on" else ""))
-            learner_kw = dict(learner_precision=precision, learner_compile=comp == "on")
+                       + (", compiled" if comp == "on" else "") + (", fused rollout" if fused == "on" else ""))
+            learner_kw = dict(learner_precision=precision, learner_compile=comp == "on", fused_rollout=fused == "on")
             if k == 1:
                 case("one learner", 1, learner, cfg(worlds, baseline="human", **learner_kw), args.warmup)
                 continue

@@ -4,7 +4,7 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
@@ -16,7 +16,8 @@
 # training beside Allegro with Isaac Lab's rsl-rl settings, ~9 min) and V (ant's live D3RB runs, single and split,
 # for the replay check, ~5 min); with one work call, W (V, then T beside V's split run, ~8 min); with ~4 min, X (V's
 # single-mode run, then Allegro's bench_sim). U (T, then Allegro's bench_sim, ~7 min), T (the humanoid alone, ~4
-# min) and Q (Allegro bench_sim + part M's A/B of both settings) are the pieces. Later: R (the compiled learner's
+# min) and Q (Allegro bench_sim + part M's A/B of both settings) are the pieces. Y (~5 min): the fused rollout's
+# CUDA tests and whole-loop timing (issue 18). Later: R (the compiled learner's
 # ant curve), N (humanoid curves, a group of 4 candidates a call: commit the JSON after each).
 set -u
 out=${1:?out dir}
@@ -293,6 +294,14 @@ P)
   # selection step's bookkeeping, and in single mode a reset of every world, per iteration)
   timeout 300 python experiments/bench_train.py --worlds 4096 --ks 1 8 16 --modes split --compile on --no-stock \
     --steps 2 --warmup 1 --iters-per-step 0 2>&1 | grep -v "Warning\|DEBUG" | grep "|\|device\|all cases" | tee "$out/bench_compile_k16.txt"
+  ;;
+Y)
+  # Issue 18: fused_rollout (the batched bank's rollout inside the env step's graphs, 2026-12-21): its CUDA tests,
+  # then the whole loop with and without it, one arm and ORSO single / split K = 8 (~5 min)
+  timeout 150 python -m pytest -q tests/test_fused_rollout.py -k cuda -p no:logging --tb=short 2>&1 \
+    | grep -v "Warning\|DEBUG" | tail -40 | tee "$out/tests_fused.txt"
+  timeout 300 python experiments/bench_train.py --worlds 4096 --ks 1 8 --fused off on --no-stock --steps 3 \
+    --warmup 2 2>&1 | grep -v "Warning\|DEBUG" | grep "|\|device\|all cases\|Error" | tee "$out/bench_fused.txt"
   ;;
 Q)
   # Issue 15 on the re-posed AllegroHand scene: bench_sim at 4096 and 8192 worlds (overflows, env loop vs

@@ -244,6 +244,37 @@ class BatchedArmBank(ArmBank):
         self._g_step()
         self._host_step += 1
 
+    # -- the fused rollout step (collector.py with fused_rollout): the same work inside the env step's graphs
+    def policy_step(self) -> torch.Tensor:
+        """``act``'s device work on the observations already in place (``store_step`` put them there), without a
+        graph of its own: ``OrsoEnv.step_fused`` captures it into the step's actions graph."""
+        with matmul_precision(self.precision, self.device):
+            self._act_impl()
+        return self._actions
+
+    def store_step(self, obs: TensorDict, rewards: torch.Tensor, dones: torch.Tensor, extras: dict) -> None:
+        """``process_env_step``'s device work, and the next step's observations put in place, without a graph
+        of its own (``step_fused`` captures it into the after-physics graph). The host's step count is set by
+        ``end_fused_rollout``."""
+        self._in_rew.copy_(rewards)
+        self._in_done.copy_(dones)
+        self._in_timeout.copy_(extras["time_outs"])
+        self._process_impl()
+        self._copy_obs(obs)
+
+    def begin_fused_rollout(self, obs: TensorDict) -> None:
+        """The rollout's first observations in place for ``policy_step``."""
+        if self.forced_actions is not None or self.permutation_fn is not None:
+            raise RuntimeError("forced_actions / permutation_fn are test hooks of act() (not of the fused rollout).")
+        if self._host_step != 0:
+            raise RuntimeError(f"a fused rollout started after {self._host_step} rollout steps")
+        self._copy_obs(obs)
+
+    def end_fused_rollout(self) -> None:
+        """After ``num_steps`` fused steps: the returns from the last observations (in place), as compute_returns."""
+        self._host_step = self.num_steps
+        self._g_returns()
+
     def _returns_impl(self) -> None:
         with torch.no_grad():
             _, last_values = self._rollout_forward(with_actor=False)

@@ -7,6 +7,13 @@ episode ended, and, for a task whose metric is a per-step mean (``metric_reducti
 per-step metric of every stable world-step. Worlds whose simulation diverged are counted per arm and
 excluded from every sum. The sums leave the device once per iteration (``host_stats``), summed over
 every rank's worlds under torchrun (so every rank sees the same numbers, ``distributed.py``).
+
+``fused``: with the batched bank, each rollout step is ``OrsoEnv.step_fused``: the bank's policy step
+goes into the env's actions graph, and its storage writes and these sums into the after-physics graph,
+so on CUDA a step is three graph launches (actions, physics, after-physics) instead of the bank's two
+graphs, the env's three and ~20 kernels launched from Python between them (the step's output copies,
+the bank's input copies, the sums). The same work in the same order: on the CPU, where nothing is
+captured, the two paths give equal numbers (tests/test_collector.py).
 """
 
 from __future__ import annotations
@@ -18,7 +25,8 @@ from tensordict import TensorDict
 
 from orso_warp import distributed
 from orso_warp.arms import ArmBank
-from orso_warp.env import OrsoEnv
+from orso_warp.batched_bank import BatchedArmBank
+from orso_warp.env import OrsoEnv, PolicyStep, StepConsumer
 
 _FIELDS = ("metric_sum", "episodes", "length_sum", "step_metric_sum", "steps", "unstable")
 
@@ -44,36 +52,68 @@ class ArmIteration:
 class RolloutCollector:
     """Runs the rollout of every arm with slots and aggregates the task metric per arm."""
 
-    def __init__(self, env: OrsoEnv, num_arms: int, num_steps: int):
+    def __init__(self, env: OrsoEnv, num_arms: int, num_steps: int, fused: bool = False):
         self.env = env
         self.num_arms = num_arms
         self.num_steps = num_steps
+        self.fused = fused
+        """Fuse each rollout step of a batched bank into the env step's graphs (``OrsoEnv.step_fused``)."""
         self.per_step_metric = env.task.metric_reduction == "mean"
         # (fields, num_arms + 1): index num_arms collects the slots no arm owns.
         self._sums = torch.zeros(len(_FIELDS), num_arms + 1, device=env.device)
+        self._arm_of_slot = torch.zeros(env.num_envs, dtype=torch.long, device=env.device)
+        """Each slot's index into the sums (its arm, or num_arms): in place, the address the graphs read."""
+        self._fused_bank: BatchedArmBank | None = None
+        self._policy_step: PolicyStep | None = None
+        self._consume: StepConsumer | None = None
+        self._obs_out: TensorDict | None = None
 
-    def rollout(self, bank: ArmBank, obs: TensorDict, slot_arm: torch.Tensor) -> TensorDict:
+    def rollout(self, bank: ArmBank | BatchedArmBank, obs: TensorDict, slot_arm: torch.Tensor) -> TensorDict:
         """num_steps env steps of every arm with slots, then their returns; the next observations."""
-        env, sums = self.env, self._sums
-        sums.zero_()
-        idx = torch.where(slot_arm >= 0, slot_arm, self.num_arms)
+        env = self.env
+        self._sums.zero_()
+        self._arm_of_slot.copy_(torch.where(slot_arm >= 0, slot_arm, self.num_arms))
         with torch.inference_mode():
+            if self.fused and isinstance(bank, BatchedArmBank):
+                return self._fused_rollout(bank, obs)
             for _ in range(self.num_steps):
                 actions = bank.act(obs)
                 obs, rew, dones, extras = env.step(actions)
                 bank.process_env_step(obs, rew, dones, extras)
-                ended = ~torch.isnan(extras["episode_metric"])  # NaN: no episode ended (or it diverged)
-                unstable = extras["unstable"].float()
-                sums[0].index_add_(0, idx, torch.where(ended, extras["episode_metric"], 0.0))
-                sums[1].index_add_(0, idx, ended.float())
-                sums[2].index_add_(0, idx, torch.where(ended, extras["episode_length"].float(), 0.0))
-                if self.per_step_metric:
-                    stable = 1.0 - unstable
-                    sums[3].index_add_(0, idx, extras["task_metric"] * stable)
-                    sums[4].index_add_(0, idx, stable)
-                sums[5].index_add_(0, idx, unstable)
+                self._add_step(extras)
             bank.compute_returns(obs)
         return obs
+
+    def _fused_rollout(self, bank: BatchedArmBank, obs: TensorDict) -> TensorDict:
+        if self._fused_bank is not bank:  # bound methods are new objects per access: the env keys graphs by id
+            self._fused_bank, self._policy_step, self._consume = bank, bank.policy_step, self._store_and_add
+            self._obs_out = obs.clone()  # made before any capture: every step graph writes the same tensors
+        bank.begin_fused_rollout(obs)
+        for _ in range(self.num_steps):
+            self.env.step_fused(self._policy_step, self._consume)
+        bank.end_fused_rollout()
+        return self._obs_out.clone()
+
+    def _store_and_add(self, obs: TensorDict, rewards: torch.Tensor, dones: torch.Tensor, extras: dict) -> None:
+        """The after-physics end of a fused step: the bank's storage writes, this step's sums, and its
+        observations where the rollout's caller gets them (each layout's graph has its own outputs)."""
+        self._fused_bank.store_step(obs, rewards, dones, extras)  # type: ignore[union-attr]
+        self._add_step(extras)
+        self._obs_out.update_(obs)
+
+    def _add_step(self, extras: dict) -> None:
+        """This step's episode ends, lengths, per-step metrics and diverged worlds into the per-arm sums."""
+        sums, idx = self._sums, self._arm_of_slot
+        ended = ~torch.isnan(extras["episode_metric"])  # NaN: no episode ended (or it diverged)
+        unstable = extras["unstable"].float()
+        sums[0].index_add_(0, idx, torch.where(ended, extras["episode_metric"], 0.0))
+        sums[1].index_add_(0, idx, ended.float())
+        sums[2].index_add_(0, idx, torch.where(ended, extras["episode_length"].float(), 0.0))
+        if self.per_step_metric:
+            stable = 1.0 - unstable
+            sums[3].index_add_(0, idx, extras["task_metric"] * stable)
+            sums[4].index_add_(0, idx, stable)
+        sums[5].index_add_(0, idx, unstable)
 
     def host_stats(self) -> list[ArmIteration]:
         """The iteration's per-arm sums over every rank's worlds, on the host: one transfer."""

@@ -164,6 +164,11 @@ class OrsoConfig:
     their hundreds of small kernels fused into a few (7-9% faster whole loops on an H200). Falls back to
     eager (logged) where compilation fails; costs a compilation at start-up. Batched bank only. Off by
     default until its CUDA test passes (it passes on the CPU; docs/benchmarks.md, 2026-12-20)."""
+    fused_rollout: bool = False
+    """Capture the batched bank's rollout work into the env step's CUDA graphs (``collector.py``): a rollout
+    step is three graph launches instead of five plus ~20 kernels from Python. The same computation in the
+    same order (equal to the unfused rollout on the CPU). Batched bank only. Off by default until its CUDA
+    test and a whole-loop timing have run on a GPU."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     seed: int = 0
     run_dir: str | None = None
@@ -221,6 +226,8 @@ class OrsoConfig:
             bad(f"learner_precision must be 'fp32' or 'tf32', got {self.learner_precision!r}")
         if self.learner_compile and self.bank != "batched":
             bad("learner_compile compiles the batched bank's functions: it needs bank='batched'")
+        if self.fused_rollout and self.bank != "batched":
+            bad("fused_rollout fuses the batched bank's rollout into the env step: it needs bank='batched'")
         if self.ppo.num_steps_per_env < 1 or self.ppo.num_mini_batches < 1:
             bad("ppo.num_steps_per_env and ppo.num_mini_batches must be >= 1")
         if not (self.ppo.reward_scale > 0 and math.isfinite(self.ppo.reward_scale)):

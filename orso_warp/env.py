@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import warnings
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,6 +35,11 @@ from orso_warp.env_kernels import (
 )
 from orso_warp.sim import BatchedSim, load_mjcf
 from orso_warp.task import RewardFn, Task, get_task
+
+PolicyStep = Callable[[], torch.Tensor]
+"""``step_fused``'s source of actions: device work returning the (num_envs, num_actions) actions."""
+StepConsumer = Callable[[TensorDict, torch.Tensor, torch.Tensor, dict], None]
+"""``step_fused``'s reader of a step's outputs: ``consume(obs, rewards, dones, extras)``, device work."""
 
 MAX_STEP_GRAPHS = 16
 """Step graphs kept per env (one per reward-slot layout; ORSO's layouts change between selection steps)."""
@@ -136,7 +142,9 @@ class OrsoEnv(VecEnv):
         )  # fmt: skip
         self._checked_kernels: set[wp.Kernel] = set()
         """Kernels launched once with full argument checks (see ``launch_kernel``)."""
-        self._after_physics_graphs: OrderedDict[tuple, tuple[GraphedCall, list[RewardFn]]] = OrderedDict()
+        self._after_physics_graphs: OrderedDict[tuple, tuple[GraphedCall, list]] = OrderedDict()
+        self._policy_step_graphs: dict[int, tuple[GraphedCall, PolicyStep]] = {}
+        """``step_fused``'s actions part, one per policy step function (the collector's one)."""
         self.reset_all()
 
     # -- reward plumbing --------------------------------------------------------------------------
@@ -189,6 +197,38 @@ class OrsoEnv(VecEnv):
             obs, dones = obs.clone(), dones.clone()
             extras = {k: (v if v is self.episode_metric else v.clone()) for k, v in extras.items()}
         return self._observation_groups(obs), self.rew_buf, dones, extras
+
+    def step_fused(self, policy_step: PolicyStep, consume: StepConsumer) -> None:
+        """One step whose actions come from ``policy_step()`` and whose outputs go to ``consume(obs, rewards,
+        dones, extras)``, both captured into the step's own graphs: the actions part holds the policy's forward
+        pass and sampling, the after-physics part the learner's storage writes and the caller's sums. So an
+        ORSO rollout step is three graph launches (``collector.py``, ``fused_rollout``), and the outputs need
+        no copies: ``consume`` reads them inside the graph, before the next replay overwrites them.
+
+        Both functions are device work only (their Python runs once, at capture; see cuda_graphs.py), and
+        each must be the same function object on every call, or a graph is captured per call."""
+        self._policy_step_call(policy_step)()
+        self.sim.step()
+        self.reward_state = self._after_physics_call(consume)()[3]
+
+    def step_capture_errors(self) -> dict[str, str]:
+        """Each of the step's graphs that could not be captured (it runs eagerly), and why."""
+        calls = [self._apply_actions_graphed, *(c for c, _ in self._after_physics_graphs.values()),
+                 *(c for c, _ in self._policy_step_graphs.values())]
+        return {c.name: c.capture_error for c in calls if c.capture_error is not None}
+
+    def _policy_step_call(self, policy_step: PolicyStep) -> GraphedCall:
+        entry = self._policy_step_graphs.get(id(policy_step))
+        if entry is None:
+            def run() -> None:
+                self._actions_in.copy_(policy_step())
+                self._apply_actions()
+
+            call = GraphedCall(run, f"{self.task.name} policy step and actions", self.sim.torch_stream,
+                               enabled=self._capture_step, fallback_to_eager=True)
+            # The entry holds the function, so its id in the key cannot be reused by another.
+            entry = self._policy_step_graphs[id(policy_step)] = (call, policy_step)
+        return entry[0]
 
     # -- the step, in two graphed parts around the physics graph --------------------------------
     def _apply_actions(self) -> None:
@@ -248,21 +288,29 @@ class OrsoEnv(VecEnv):
             raise ValueError(f"task {self.task.name!r}: {what} must be a ({self.num_envs},) tensor, got {got}")
         return t.to(dtype).contiguous()
 
-    def _after_physics_call(self) -> GraphedCall:
-        """The after-physics part for the current reward slots (one graph per slot layout, LRU-cached)."""
+    def _after_physics_call(self, consume: StepConsumer | None = None) -> GraphedCall:
+        """The after-physics part for the current reward slots (one graph per slot layout and ``consume``,
+        LRU-cached); with ``consume`` (``step_fused``), it is called on the step's outputs inside the graph."""
         graphs = self._after_physics_graphs
-        key = tuple((s.block.start, s.block.stop, id(s.fn)) for s in self.reward_slots)
+        key = (tuple((s.block.start, s.block.stop, id(s.fn)) for s in self.reward_slots), id(consume))
         entry = graphs.get(key)
         if entry is not None:
             graphs.move_to_end(key)  # most recently used
         else:
             names = ", ".join(s.name for s in self.reward_slots) or "no reward"
+            fn = self._after_physics
+            if consume is not None:
+                def fn() -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+                    out = self._after_physics()
+                    consume(self._observation_groups(out[0]), self.rew_buf, out[1], out[2])
+                    return out
+
             call = GraphedCall(
-                self._after_physics, f"{self.task.name} env step ({names})", self.sim.torch_stream,
+                fn, f"{self.task.name} env step ({names})", self.sim.torch_stream,
                 enabled=self._capture_step, generators=(self.generator,), fallback_to_eager=True,
             )  # fmt: skip
-            # The entry holds the reward functions, so their ids in the key cannot be reused by others.
-            entry = graphs[key] = (call, [s.fn for s in self.reward_slots])
+            # The entry holds the reward functions (and consume), so their ids in the key cannot be reused.
+            entry = graphs[key] = (call, [s.fn for s in self.reward_slots] + [consume])
             if len(graphs) > MAX_STEP_GRAPHS:
                 graphs.popitem(last=False)  # the least recently used layout
         return entry[0]

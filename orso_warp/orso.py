@@ -116,7 +116,7 @@ class Orso:
         distributed.seed_rank_streams(cfg.seed)  # the same initial weights on every rank, then each its own noise
         self.selector = self._make_selector()
         self.slots = SlotAllocator(self.env, self.K, cfg.mode, cfg.num_blocks)
-        self.collector = RolloutCollector(self.env, self.K, cfg.ppo.num_steps_per_env)
+        self.collector = RolloutCollector(self.env, self.K, cfg.ppo.num_steps_per_env, fused=cfg.fused_rollout)
         self.log = RunLogger(self.rd, self.task.name, cfg.selector, write=distributed.is_rank0())
         self.obs = self.env.get_observations()
 

@@ -206,6 +206,7 @@ def test_bad_config_values(tmp_path, planted):
         ({"mode": "split", "num_blocks": 5}, "multiple of num_blocks"),
         ({"utility_gamma": 2.0}, "utility_gamma"),
         ({"bank": "stock", "learner_compile": True}, "learner_compile"),
+        ({"bank": "stock", "fused_rollout": True}, "fused_rollout"),
     ]:
         with pytest.raises(ValueError, match=text):
             Orso(small_cfg(tmp_path, f"c{text}", candidates=str(planted), **kw))

@@ -1,0 +1,76 @@
+"""``fused_rollout``: the batched bank's rollout work inside the env step's graphs trains as the unfused loop.
+
+Two ORSO runs with the same seed, one with ``fused_rollout``, must learn the same: every iteration's
+utility, losses and episode statistics, and every arm's final weights. On the CPU nothing is captured,
+so the fused path is the same work in the same order and must match bit for bit; that checks its
+plumbing (the observations handed from one step to the next, time-outs, the per-arm sums, slot layouts
+that change between selection steps). On CUDA (cartpole has no contacts, so its physics is
+deterministic) the fused graphs must match the unfused graphs to float noise (``index_add_`` sums with
+atomics), and the fused graphs must really be captured.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from orso_warp.arms import PPOConfig
+from orso_warp.orso import Orso, OrsoConfig
+
+
+def _run(tmp_path: Path, fused: bool, mode: str, device: str) -> Orso:
+    cfg = OrsoConfig(task="cartpole", candidates=None, mode=mode, num_envs=64, n_iters=4, budget=2.0,
+                     iters_per_step=2, device=device, run_dir=str(tmp_path / f"{mode}_{fused}"), progress=False,
+                     record_episodes=0, eval_episodes=0, validation_envs=8, validation_steps=10,
+                     fused_rollout=fused, ppo=PPOConfig(num_steps_per_env=12))
+    orso = Orso(cfg)
+    orso.run()
+    return orso
+
+
+_LEARNED = ("env_steps", "allocation", "utility", "unstable", "losses", "components")
+
+
+def _numbers(x) -> list:
+    """The numbers of a history row's field, in order (nested dicts and lists flattened)."""
+    if isinstance(x, dict):
+        return [v for k in sorted(x) for v in _numbers(x[k])]
+    if isinstance(x, list | tuple):
+        return [v for e in x for v in _numbers(e)]
+    return [x]
+
+
+def _assert_same_learning(a: Orso, b: Orso, rel: float) -> None:
+    """Every selection step's allocation, utilities, losses and components, and the final weights."""
+    assert len(a.history) == len(b.history) > 0
+    for ra, rb in zip(a.history, b.history, strict=True):
+        for key in _LEARNED:
+            na, nb = _numbers(ra[key]), _numbers(rb[key])
+            if rel == 0.0 or key == "allocation":
+                assert na == nb, f"step {ra['step']}: {key} differs"
+            else:
+                assert na == pytest.approx(nb, rel=rel, abs=1e-6), f"step {ra['step']}: {key} differs"
+    flat_a, flat_b = a.bank.models.flat.detach().cpu(), b.bank.models.flat.detach().cpu()
+    if rel == 0.0:
+        assert torch.equal(flat_a, flat_b)
+    else:
+        torch.testing.assert_close(flat_a, flat_b, rtol=rel, atol=1e-5)
+
+
+@pytest.mark.parametrize("mode", ["split", "single"])
+def test_fused_rollout_learns_as_the_unfused_one_cpu(tmp_path, mode):
+    unfused, fused = _run(tmp_path, False, mode, "cpu"), _run(tmp_path, True, mode, "cpu")
+    assert fused.collector.fused and fused.env._policy_step_graphs  # the fused path really ran
+    assert not unfused.env._policy_step_graphs
+    _assert_same_learning(unfused, fused, rel=0.0)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+@pytest.mark.parametrize("mode", ["split", "single"])
+def test_fused_rollout_graphs_learn_as_the_unfused_graphs_cuda(tmp_path, mode):
+    unfused, fused = _run(tmp_path, False, mode, "cuda"), _run(tmp_path, True, mode, "cuda")
+    assert fused.env._policy_step_graphs and fused.env.step_capture_errors() == {}
+    assert all(call.captured for call, _ in fused.env._policy_step_graphs.values())
+    _assert_same_learning(unfused, fused, rel=1e-4)
