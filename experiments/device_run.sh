@@ -4,7 +4,7 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
@@ -17,7 +17,8 @@
 # for the replay check, ~5 min); with one work call, W (V, then T beside V's split run, ~8 min); with ~4 min, X (V's
 # single-mode run, then Allegro's bench_sim). U (T, then Allegro's bench_sim, ~7 min), T (the humanoid alone, ~4
 # min) and Q (Allegro bench_sim + part M's A/B of both settings) are the pieces. Y (~5 min): the fused rollout's
-# CUDA tests and whole-loop timing (issue 18). Later: R (the compiled learner's
+# CUDA tests and whole-loop timing (issue 18). Z (~9 min, a second work call after W): Allegro's bench_sim, then
+# part M's A/B beside the CUDA tests of P and Y. Later: R (the compiled learner's
 # ant curve), N (humanoid curves, a group of 4 candidates a call: commit the JSON after each).
 set -u
 out=${1:?out dir}
@@ -302,6 +303,19 @@ Y)
     | grep -v "Warning\|DEBUG" | tail -40 | tee "$out/tests_fused.txt"
   timeout 300 python experiments/bench_train.py --worlds 4096 --ks 1 8 --fused off on --no-stock --steps 3 \
     --warmup 2 2>&1 | grep -v "Warning\|DEBUG" | grep "|\|device\|all cases\|Error" | tee "$out/bench_fused.txt"
+  ;;
+Z)
+  # The second work call of a session (after W, ~9 min): issue 15's Allegro bench_sim on the re-posed scene alone
+  # on the card, then part M's two Allegro trainings (ALLEGRO_AB) beside issue 18's CUDA tests of the compiled
+  # learner (part P's) and of the fused rollout (part Y's): correctness, not timings, so they may share the card
+  allegro_bench
+  LEARN_STOP=${LEARN_STOP:-300} ALLEGRO_AB=1 bash "$0" "$out" M > /dev/null &
+  timeout 200 python -m pytest -q tests/test_batched_bank.py -k "compiled_learner and cuda" -p no:logging \
+    --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -60 > "$out/tests_compile.txt"
+  timeout 150 python -m pytest -q tests/test_fused_rollout.py -k cuda -p no:logging --tb=short 2>&1 \
+    | grep -v "Warning\|DEBUG" | tail -40 > "$out/tests_fused.txt"
+  wait
+  rm -f "$out/card_M.txt"
   ;;
 Q)
   # Issue 15 on the re-posed AllegroHand scene: bench_sim at 4096 and 8192 worlds (overflows, env loop vs
