@@ -13,7 +13,7 @@ goes into the env's actions graph, and its storage writes and these sums into th
 so on CUDA a step is three graph launches (actions, physics, after-physics) instead of the bank's two
 graphs, the env's three and ~20 kernels launched from Python between them (the step's output copies,
 the bank's input copies, the sums). The same work in the same order: on the CPU, where nothing is
-captured, the two paths give equal numbers (tests/test_collector.py).
+captured, the two paths give equal numbers (tests/test_fused_rollout.py).
 """
 
 from __future__ import annotations

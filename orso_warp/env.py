@@ -10,6 +10,8 @@ per-step host sync. Episode task metrics of finished worlds are reported in
 With ``capture_env_step`` a CUDA step is three graph launches: the actions part, the physics graph
 (``BatchedSim``) and the after-physics part (captured once per reward-slot layout), instead of ~50-100
 launches from Python.
+``step_fused`` is the same step with a caller's device work (ORSO's learners) inside the first and the
+last of those graphs.
 """
 
 from __future__ import annotations
