@@ -10,7 +10,8 @@
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
 # P-X were written on 2026-12-20/21 for sessions that got no machine (every start refused, each refusal ~1.5-3 min
 # of device time: try a pool once its stated wait is over, not more often). device_bundle.sh packs two parts: the
-# first call stashes .dev1, the second carries .dev2 and the work. Next, by the device time left: ~25 min, P (the
+# first call stashes .dev1, the second carries .dev2 and the work. Next, by the device time left: ~25 min, W then Z
+# (issue 14's live ant runs and humanoid training; issue 15's Allegro; issue 18's CUDA tests), then Y; or P (the
 # compiled learner's CUDA tests, with and without graphs, then split K = 1, 8, 16 compiled at N = 10; TESTS_ONLY=1:
 # the tests alone, ~3 min), S (Allegro's bench_sim on the re-posed scene, then the humanoid's full human-reward
 # training beside Allegro with Isaac Lab's rsl-rl settings, ~9 min) and V (ant's live D3RB runs, single and split,
