@@ -2,11 +2,14 @@
 
     python experiments/profile_iteration.py --task humanoid --bank batched --mode single
     python experiments/profile_iteration.py --task humanoid --bank stock --mode split --k 8
+    python experiments/profile_iteration.py --task humanoid --fused --timeline-only   # OrsoConfig.fused_rollout
 
 The loop's parts are wrapped (from here, not in the library: the hot loop stays unannotated) in
 ``record_function`` ranges -- ``act`` (policy inference and sampling), ``env.step`` (physics, task,
 reward, resets), ``process_env_step`` (storage), ``compute_returns`` (GAE), ``update`` (PPO epochs),
-``host_stats`` (the one transfer per iteration) -- and one selection step is profiled after warm-up.
+``host_stats`` (the one transfer per iteration) -- and one selection step is profiled after warm-up. With
+``--fused`` (``fused_rollout``) a rollout step's act, env step, storage writes and sums are one range,
+``env.step_fused``, and the returns ``compute_returns``.
 First, without the profiler, CUDA events recorded around each range on the stream give the GPU
 timeline of ``--iters`` selection steps: each range's share, and the rest of the timeline (the
 collector's per-step sums, small copies, and the GPU idle while the host does Python between ranges).
@@ -30,7 +33,7 @@ from torch.profiler import ProfilerActivity, profile, record_function
 from orso_warp.config import OrsoConfig, PPOConfig
 from orso_warp.orso import Orso
 
-RANGES = ("act", "env.step", "process_env_step", "compute_returns", "update", "host_stats")
+RANGES = ("act", "env.step", "process_env_step", "env.step_fused", "compute_returns", "update", "host_stats")
 
 
 def wrap(obj, name: str, label: str) -> None:
@@ -54,6 +57,7 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=3, help="selection steps before the profiled one")
     ap.add_argument("--precision", default="tf32", choices=("fp32", "tf32"), help="OrsoConfig.learner_precision")
     ap.add_argument("--compile", action="store_true", help="OrsoConfig.learner_compile")
+    ap.add_argument("--fused", action="store_true", help="OrsoConfig.fused_rollout")
     ap.add_argument("--iters", type=int, default=3, help="selection steps on the CUDA-event timeline")
     ap.add_argument("--timeline-only", action="store_true", help="skip the torch-profiler sections")
     ap.add_argument("--trace", default=None)
@@ -61,18 +65,22 @@ def main() -> None:
     cfg = OrsoConfig(task=args.task, num_envs=args.num_envs, bank=args.bank, mode=args.mode,
                      num_blocks=args.k if args.mode == "split" else 8, n_iters=100, budget=100.0, iters_per_step=1,
                      record_episodes=0, eval_episodes=0, progress=False, ppo=PPOConfig(),
-                     learner_precision=args.precision, learner_compile=args.compile)
+                     learner_precision=args.precision, learner_compile=args.compile,
+                     fused_rollout=args.fused)
     run = Orso(cfg)
     run.log.iteration = lambda *a, **k: None  # TensorBoard I/O is not the loop's
     for _ in range(args.warmup):
         run.selection_step()
     T = cfg.ppo.num_steps_per_env
-    head = (f"{args.task} {args.bank} {args.precision}{' compiled' if args.compile else ''} {args.mode} K={run.K} "
+    head = (f"{args.task} {args.bank} {args.precision}{' compiled' if args.compile else ''}"
+            f"{' fused' if args.fused else ''} {args.mode} K={run.K} "
             f"{args.num_envs} worlds on {torch.cuda.get_device_name()}")
     timeline = Timeline()
-    targets = ((run.bank, "act", "act"), (run.env, "step", "env.step"),
-               (run.bank, "process_env_step", "process_env_step"), (run.bank, "compute_returns", "compute_returns"),
-               (run.bank, "update", "update"), (run.collector, "host_stats", "host_stats"))
+    rollout = (((run.env, "step_fused", "env.step_fused"), (run.bank, "end_fused_rollout", "compute_returns"))
+               if args.fused else
+               ((run.bank, "act", "act"), (run.env, "step", "env.step"),
+                (run.bank, "process_env_step", "process_env_step"), (run.bank, "compute_returns", "compute_returns")))
+    targets = (*rollout, (run.bank, "update", "update"), (run.collector, "host_stats", "host_stats"))
     originals = [(obj, name, getattr(obj, name)) for obj, name, _ in targets]
     for obj, name, label in targets:
         timeline.wrap(obj, name, label)
