@@ -50,7 +50,9 @@ def _assert_same_learning(a: Orso, b: Orso, rel: float) -> None:
             na, nb = _numbers(ra[key]), _numbers(rb[key])
             if rel == 0.0 or key == "allocation":
                 assert na == nb, f"step {ra['step']}: {key} differs"
-            else:
+            else:  # (None: an arm without slots this step, where both runs must have none)
+                assert [x is None for x in na] == [x is None for x in nb], f"step {ra['step']}: {key} differs"
+                na, nb = ([float(x) for x in n if x is not None] for n in (na, nb))
                 assert na == pytest.approx(nb, rel=rel, abs=1e-6), f"step {ra['step']}: {key} differs"
     flat_a, flat_b = a.bank.models.flat.detach().cpu(), b.bank.models.flat.detach().cpu()
     if rel == 0.0:
@@ -65,6 +67,7 @@ def test_fused_rollout_learns_as_the_unfused_one_cpu(tmp_path, mode):
     assert fused.collector.fused and fused.env._policy_step_graphs  # the fused path really ran
     assert not unfused.env._policy_step_graphs
     _assert_same_learning(unfused, fused, rel=0.0)
+    _assert_same_learning(unfused, fused, rel=1e-4)  # the CUDA test's comparison, on runs that must pass it
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
