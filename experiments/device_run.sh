@@ -98,6 +98,16 @@ allegro_bench() {  # issue 15: AllegroHand's bench_sim at 4096 and 8192 worlds (
   timeout 110 python experiments/bench_sim.py --tasks allegro_hand --worlds 4096 8192 --steps 200 2>&1 \
     | grep -v Warning | tee "$out/bench_sim_allegro.txt"
 }
+compiled_tests() {  # box_s: issue 18's CUDA tests of the compiled learner, with and without graphs (-p no:logging
+  # keeps Dynamo's debug log out of a failure's report, whose last lines say what did not match)
+  python -c "import triton; print('triton', triton.__version__)" 2>&1 | tail -1 | tee "$out/tests_compile.txt"
+  timeout "$1" python -m pytest -q tests/test_batched_bank.py -k "compiled_learner and cuda" -p no:logging \
+    --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -60 | tee -a "$out/tests_compile.txt"
+}
+fused_tests() {  # issue 18's CUDA tests of fused_rollout (captured, and learning as the unfused graphs)
+  timeout 150 python -m pytest -q tests/test_fused_rollout.py -k cuda -p no:logging --tb=short 2>&1 \
+    | grep -v "Warning\|DEBUG" | tail -40 | tee "$out/tests_fused.txt"
+}
 # Isaac Lab's rsl-rl AllegroHand settings (its allegro_hand agents/rsl_rl_ppo_cfg.py), as PPOConfig overrides
 ISAACLAB_ALLEGRO="{'entropy_coef': 0.005, 'learning_rate': 5e-4, 'desired_kl': 0.016, 'num_steps_per_env': 16, 'hidden_dims': (1024, 512, 256, 128)}"
 card | tee "$out/card_$part.txt"
@@ -288,9 +298,7 @@ P)
   # Issue 18: the compiled learner's CUDA tests, with and without graphs (part O's failed, its reason not
   # captured), then the whole loop with it, one arm and split K = 8, 16 (K = 16 not timed yet), beside the env
   # alone with split's K rewards (split's gap to single: the candidates' rewards or the learners'?)
-  python -c "import triton; print('triton', triton.__version__)" 2>&1 | tail -1 | tee "$out/tests_compile.txt"
-  timeout 180 python -m pytest -q tests/test_batched_bank.py -k "compiled_learner and cuda" -p no:logging \
-    --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -60 | tee -a "$out/tests_compile.txt"
+  compiled_tests 180
   [ -n "${TESTS_ONLY:-}" ] && exit 0
   # (N = 10 iterations per selection step, as a humanoid training runs: the N = 1 figures so far also paid a
   # selection step's bookkeeping, and in single mode a reset of every world, per iteration)
@@ -300,8 +308,7 @@ P)
 Y)
   # Issue 18: fused_rollout (the batched bank's rollout inside the env step's graphs, 2026-12-21): its CUDA tests,
   # then the whole loop with and without it, one arm and ORSO single / split K = 8 (~5 min)
-  timeout 150 python -m pytest -q tests/test_fused_rollout.py -k cuda -p no:logging --tb=short 2>&1 \
-    | grep -v "Warning\|DEBUG" | tail -40 | tee "$out/tests_fused.txt"
+  fused_tests
   timeout 300 python experiments/bench_train.py --worlds 4096 --ks 1 8 --fused off on --no-stock --steps 3 \
     --warmup 2 2>&1 | grep -v "Warning\|DEBUG" | grep "|\|device\|all cases\|Error" | tee "$out/bench_fused.txt"
   ;;
@@ -311,10 +318,8 @@ Z)
   # learner (part P's) and of the fused rollout (part Y's): correctness, not timings, so they may share the card
   allegro_bench
   LEARN_STOP=${LEARN_STOP:-300} ALLEGRO_AB=1 bash "$0" "$out" M > /dev/null &
-  timeout 200 python -m pytest -q tests/test_batched_bank.py -k "compiled_learner and cuda" -p no:logging \
-    --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -60 > "$out/tests_compile.txt"
-  timeout 150 python -m pytest -q tests/test_fused_rollout.py -k cuda -p no:logging --tb=short 2>&1 \
-    | grep -v "Warning\|DEBUG" | tail -40 > "$out/tests_fused.txt"
+  compiled_tests 200
+  fused_tests
   wait
   rm -f "$out/card_M.txt"
   ;;

@@ -235,14 +235,18 @@ class BatchedArmBank(ArmBank):
             st.step.add_(1)
 
     def process_env_step(self, obs: TensorDict, rewards: torch.Tensor, dones: torch.Tensor, extras: dict) -> None:
+        self._take_step_outputs(rewards, dones, extras)
+        self._g_step()
+        self._host_step += 1
+
+    def _take_step_outputs(self, rewards: torch.Tensor, dones: torch.Tensor, extras: dict) -> None:
+        """An env step's rewards, dones and time-outs into the static inputs the storage writes read."""
         self._in_rew.copy_(rewards)
         self._in_done.copy_(dones)
         if "time_outs" in extras:
             self._in_timeout.copy_(extras["time_outs"])
         else:
             self._in_timeout.zero_()
-        self._g_step()
-        self._host_step += 1
 
     # -- the fused rollout step (collector.py with fused_rollout): the same work inside the env step's graphs
     def policy_step(self) -> torch.Tensor:
@@ -256,9 +260,7 @@ class BatchedArmBank(ArmBank):
         """``process_env_step``'s device work, and the next step's observations put in place, without a graph
         of its own (``step_fused`` captures it into the after-physics graph). The host's step count is set by
         ``end_fused_rollout``."""
-        self._in_rew.copy_(rewards)
-        self._in_done.copy_(dones)
-        self._in_timeout.copy_(extras["time_outs"])
+        self._take_step_outputs(rewards, dones, extras)
         self._process_impl()
         self._copy_obs(obs)
 
