@@ -33,8 +33,6 @@ from torch.profiler import ProfilerActivity, profile, record_function
 from orso_warp.config import OrsoConfig, PPOConfig
 from orso_warp.orso import Orso
 
-RANGES = ("act", "env.step", "process_env_step", "env.step_fused", "compute_returns", "update", "host_stats")
-
 
 def wrap(obj, name: str, label: str) -> None:
     fn = getattr(obj, name)
@@ -121,7 +119,7 @@ def main() -> None:
           f"({cfg.num_envs * T / wall / 1e3:.0f} k env-steps/s)")
     print("| range | calls | wall ms (CPU side) | share | GPU ms |")
     print("|---|---|---|---|---|")
-    for label in RANGES:
+    for *_, label in targets:  # the ranges wrapped above, in the loop's order
         print_range(events, label, wall)
     print(events.table(sort_by="self_device_time_total", row_limit=15))
     if args.trace:
