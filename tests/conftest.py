@@ -74,3 +74,43 @@ class HostRoundTrips(TorchDispatchMode):
             where = [f for f in traceback.extract_stack()[:-1] if "site-packages" not in f.filename]
             self.seen.append(f"{func} at {where[-1].filename}:{where[-1].lineno}" if where else str(func))
         return func(*args, **(kwargs or {}))
+
+
+def nudge_one_ulp(params: torch.Tensor, seed: int = 0) -> None:
+    """Move every element of a parameter tensor one float32 step up or down (at random), in place.
+
+    A run started from the nudged weights differs from the original by rounding alone; how far the two
+    drift apart over a few PPO updates (Adam turns near-zero gradients into lr-sized steps, so rounding
+    grows) is the yardstick for runs that compute the same thing with sums in another order (Inductor's
+    fused kernels, atomics inside CUDA graphs), where no fixed tolerance holds on every card.
+    """
+    g = torch.Generator().manual_seed(seed)
+    up = (torch.rand(params.shape, generator=g) < 0.5).to(params.device)
+    with torch.no_grad():
+        params.copy_(torch.where(up, torch.nextafter(params, params + 1), torch.nextafter(params, params - 1)))
+
+
+def assert_within_rounding_drift(ref: dict[str, list[float]], other: dict[str, list[float]],
+                                 twin: dict[str, list[float]], factor: float = 10.0) -> dict[str, float]:
+    """Each field of ``other`` (a name -> its numbers) is as close to ``ref`` as ``factor`` times the drift of
+    ``twin`` (the reference run from one-ulp-nudged weights, ``nudge_one_ulp``), plus 1e-6 of the field's
+    scale for fields that rounding leaves alone. A wrong loss, gradient or slot layout moves results by
+    their own size, far past rounding's drift. Returns each field's share of its bound (at most 1)."""
+    ratios = {}
+    for name in ref:
+        r_t, o_t, w_t = (torch.as_tensor(x[name], dtype=torch.float64).flatten() for x in (ref, other, twin))
+        assert r_t.shape == o_t.shape == w_t.shape, name
+        missing = r_t.isnan()  # (NaN: nothing to report there, e.g. an arm without slots; the same in every run)
+        assert torch.equal(missing, o_t.isnan()) and torch.equal(missing, w_t.isnan()), f"{name}: NaN in one run only"
+        r_t, o_t, w_t = r_t[~missing], o_t[~missing], w_t[~missing]
+        if r_t.numel() == 0:
+            continue
+        d_other, d_twin = (o_t - r_t).abs().max().item(), (w_t - r_t).abs().max().item()
+        bound = factor * d_twin + 1e-6 * (1.0 + r_t.abs().max().item())
+        ratios[name] = d_other / bound
+        assert d_other <= bound, (f"{name}: {d_other:.3g} from the reference, beyond {factor} x the drift of "
+                                  f"a run from one-ulp-nudged weights ({d_twin:.3g})")
+    worst = max(ratios, key=ratios.get)
+    print(f"drift within {factor} x the one-ulp twin's: at most {ratios[worst]:.2f} of the bound ({worst}), "
+          f"{len(ratios)} fields")
+    return ratios

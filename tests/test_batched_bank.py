@@ -14,7 +14,7 @@ import math
 
 import pytest
 import torch
-from conftest import HostRoundTrips
+from conftest import HostRoundTrips, assert_within_rounding_drift, nudge_one_ulp
 from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
@@ -461,9 +461,15 @@ def _compiled_against_eager(device: str, graphs: bool) -> None:
 
 
 def _compiled_run_against_eager(cfg: PPOConfig, num_arms: int, allocations, device: str, graphs: bool) -> None:
+    """On the CPU Inductor's code matches eager to 1e-4; on CUDA its fused reductions round otherwise and PPO's
+    Adam steps grow that over the updates (0.13% in a value loss on an H100, 2026-12-21), so there the compiled
+    run is held to the drift of an eager run from one-ulp-nudged weights (``assert_within_rounding_drift``)."""
     runs, states, noises = [], [], []
-    for compile in (False, True):
+    cases = [(False, False), (True, False)] + ([(False, True)] if device == "cuda" else [])
+    for compile, nudged in cases:
         _, batched = _banks(num_arms, cfg, seed=0, device=device, graphs=graphs, compile=compile)
+        if nudged:
+            nudge_one_ulp(batched.models.flat)
         noises.append([])
         runs.append(_own_sampling_run(batched, allocations, seed=5, noises=noises[-1]))
         states.append([batched.arm_state_dict(k) for k in range(num_arms)])
@@ -474,9 +480,23 @@ def _compiled_run_against_eager(cfg: PPOConfig, num_arms: int, allocations, devi
             assert errors == {}, f"compilation fell back to eager: {errors}"
             if graphs:
                 assert batched._g_update.graph is not None and batched._g_act.graph is not None
-    for step, (eager, comp) in enumerate(zip(*noises, strict=True)):  # the same draws, or nothing else can match
+    for step, (eager, comp) in enumerate(zip(noises[0], noises[1], strict=True)):  # the same draws, or nothing
         assert torch.equal(eager, comp), f"{num_arms} arm(s), step {step}: the compiled run drew other noise"
-    _assert_runs_close(runs, states, rtol=1e-4, atol=1e-5)
+    if device == "cuda":
+        eager, comp, twin = (_run_fields(r, s) for r, s in zip(runs, states, strict=True))
+        assert_within_rounding_drift(eager, comp, twin)
+    else:
+        _assert_runs_close(runs, states, rtol=1e-4, atol=1e-5)
+
+
+def _run_fields(run: list[dict], states: list[dict]) -> dict[str, list[float]]:
+    """A run's numbers by name: every update's per-arm losses, then every arm's final weights."""
+    fields = {f"update {i} arm {k} {name}": [v] for i, losses in enumerate(run)
+              for k in losses for name, v in losses[k].items()}
+    for k, sd in enumerate(states):
+        for key in ("actor_state_dict", "critic_state_dict"):
+            fields.update({f"arm {k} {key} {name}": t.flatten().tolist() for name, t in sd[key].items()})
+    return fields
 
 
 def test_compiled_learner_matches_eager_cpu():

@@ -6,26 +6,32 @@ so the fused path is the same work in the same order and must match bit for bit;
 plumbing (the observations handed from one step to the next, time-outs, the per-arm sums, slot layouts
 that change between selection steps). On CUDA (cartpole has no contacts, so its physics is
 deterministic) the fused graphs must match the unfused graphs to float noise (``index_add_`` sums with
-atomics), and the fused graphs must really be captured.
+atomics, which PPO's Adam steps grow over the updates: on an H100, 2026-12-21, a surrogate loss near zero
+differed by 1e-4 of itself after three steps), so there the fused run is held to the drift of an unfused run
+from one-ulp-nudged weights, and the fused graphs must really be captured.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
 import torch
+from conftest import assert_within_rounding_drift, nudge_one_ulp
 
 from orso_warp.arms import PPOConfig
 from orso_warp.orso import Orso, OrsoConfig
 
 
-def _run(tmp_path: Path, fused: bool, mode: str, device: str) -> Orso:
+def _run(tmp_path: Path, fused: bool, mode: str, device: str, nudged: bool = False) -> Orso:
     cfg = OrsoConfig(task="cartpole", candidates=None, mode=mode, num_envs=64, n_iters=4, budget=2.0,
-                     iters_per_step=2, device=device, run_dir=str(tmp_path / f"{mode}_{fused}"), progress=False,
+                     iters_per_step=2, device=device, run_dir=str(tmp_path / f"{mode}_{fused}_{nudged}"), progress=False,
                      record_episodes=0, eval_episodes=0, validation_envs=8, validation_steps=10,
                      fused_rollout=fused, ppo=PPOConfig(num_steps_per_env=12))
     orso = Orso(cfg)
+    if nudged:
+        nudge_one_ulp(orso.bank.models.flat)
     orso.run()
     return orso
 
@@ -61,6 +67,15 @@ def _assert_same_learning(a: Orso, b: Orso, rel: float) -> None:
         torch.testing.assert_close(flat_a, flat_b, rtol=rel, atol=1e-5)
 
 
+def _learned_fields(orso: Orso) -> dict[str, list[float]]:
+    """A run's learned numbers by name (each step's fields but the allocation, then the final weights); an arm
+    without slots in a step (None) reads NaN, which matches only where the other run has none as well."""
+    fields = {f"step {r['step']} {key}": [math.nan if x is None else float(x) for x in _numbers(r[key])]
+              for r in orso.history for key in _LEARNED if key != "allocation"}
+    fields["final weights"] = orso.bank.models.flat.detach().cpu().flatten().tolist()
+    return fields
+
+
 @pytest.mark.parametrize("mode", ["split", "single"])
 def test_fused_rollout_learns_as_the_unfused_one_cpu(tmp_path, mode):
     unfused, fused = _run(tmp_path, False, mode, "cpu"), _run(tmp_path, True, mode, "cpu")
@@ -74,6 +89,9 @@ def test_fused_rollout_learns_as_the_unfused_one_cpu(tmp_path, mode):
 @pytest.mark.parametrize("mode", ["split", "single"])
 def test_fused_rollout_graphs_learn_as_the_unfused_graphs_cuda(tmp_path, mode):
     unfused, fused = _run(tmp_path, False, mode, "cuda"), _run(tmp_path, True, mode, "cuda")
+    twin = _run(tmp_path, False, mode, "cuda", nudged=True)
     assert fused.env._policy_step_graphs and fused.env.step_capture_errors() == {}
     assert all(call.captured for call, _ in fused.env._policy_step_graphs.values())
-    _assert_same_learning(unfused, fused, rel=1e-4)
+    for a, b in ((unfused, fused), (unfused, twin)):
+        assert [r["allocation"] for r in a.history] == [r["allocation"] for r in b.history]
+    assert_within_rounding_drift(_learned_fields(unfused), _learned_fields(fused), _learned_fields(twin))
