@@ -101,11 +101,11 @@ allegro_bench() {  # issue 15: AllegroHand's bench_sim at 4096 and 8192 worlds (
 compiled_tests() {  # box_s: issue 18's CUDA tests of the compiled learner, with and without graphs (-p no:logging
   # keeps Dynamo's debug log out of a failure's report, whose last lines say what did not match)
   python -c "import triton; print('triton', triton.__version__)" 2>&1 | tail -1 | tee "$out/tests_compile.txt"
-  timeout "$1" python -m pytest -q tests/test_batched_bank.py -k "compiled_learner and cuda" -p no:logging \
-    --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -60 | tee -a "$out/tests_compile.txt"
+  timeout "$1" python -m pytest -q -s tests/test_batched_bank.py -k "compiled_learner and cuda" -p no:logging \
+    --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -60 | tee -a "$out/tests_compile.txt"  # (-s: each drift line)
 }
 fused_tests() {  # issue 18's CUDA tests of fused_rollout (captured, and learning as the unfused graphs)
-  timeout 150 python -m pytest -q tests/test_fused_rollout.py -k cuda -p no:logging --tb=short 2>&1 \
+  timeout 150 python -m pytest -q -s tests/test_fused_rollout.py -k cuda -p no:logging --tb=short 2>&1 \
     | grep -v "Warning\|DEBUG" | tail -40 | tee "$out/tests_fused.txt"
 }
 # Isaac Lab's rsl-rl AllegroHand settings (its allegro_hand agents/rsl_rl_ppo_cfg.py), as PPOConfig overrides
@@ -330,11 +330,11 @@ Q)
   LEARN_STOP=${LEARN_STOP:-360} ALLEGRO_AB=1 bash "$0" "$out" M
   ;;
 R)
-  # Issue 18: the compiled learner's learning curve (ant, human reward, 300 iterations, TF32) beside the eager
+  # Issue 18: the compiled learner's learning curve (ant, human reward, 200 iterations, TF32) beside the eager
   # one (before_after/ant_after-tf32.json); issue 14: the humanoid's human reward for its whole n_iters (1000
   # iterations, N = 10), which no run has trained to the end yet
   mkdir -p runs experiments/results/before_after
-  ba ant after-compiled 300 5 100 --compile
+  ba ant after-compiled 200 5 "${R_STOP:-230}" --compile  # the eager tf32 curve's 200 iterations (178.8 s)
   [ -n "${HUMANOID_STOP:-}" ] && ba humanoid full 1000 10 "$HUMANOID_STOP"  # ~200 s of the card: when the session has it
   ;;
 S)
