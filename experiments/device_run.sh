@@ -299,7 +299,7 @@ P)
   # captured), then the whole loop with it, one arm and split K = 8, 16 (K = 16 not timed yet), beside the env
   # alone with split's K rewards (split's gap to single: the candidates' rewards or the learners'?)
   compiled_tests 180
-  [ -n "${TESTS_ONLY:-}" ] && exit 0
+  [ -n "${TESTS_ONLY:-}" ] && { fused_tests; exit 0; }  # TESTS_ONLY=1: with part Y's fused-rollout tests, ~4 min
   # (N = 10 iterations per selection step, as a humanoid training runs: the N = 1 figures so far also paid a
   # selection step's bookkeeping, and in single mode a reset of every world, per iteration)
   timeout 300 python experiments/bench_train.py --worlds 4096 --ks 1 8 16 --modes split --compile on --no-stock \
