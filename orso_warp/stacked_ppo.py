@@ -23,11 +23,6 @@ from orso_warp.stacked_models import ENTROPY_CONST, StackedActorCritic, log_prob
 
 ADAM_BETAS = (0.9, 0.999)
 ADAM_EPS = 1e-8
-KL_UNMOVED = 1e-10
-"""A mean KL at most this is a policy that has not moved (rsl-rl's ``kl_mean > 0`` test, which keeps the
-update's first minibatch from raising the learning rate). The same policy evaluated by two different kernels
-(the compiled rollout step and the compiled loss, on CUDA) gives ~1e-14, not 0; a policy that moved gives
-1e-6 and more."""
 
 
 class StackedPPO:
@@ -168,7 +163,7 @@ class StackedPPO:
         cfg, active, lr = self.cfg, self.storage.arm_active, self.learning_rate
         if cfg.desired_kl is not None and cfg.schedule == "adaptive":
             hi = active & (kl_mean > cfg.desired_kl * 2.0)
-            lo = active & (kl_mean < cfg.desired_kl / 2.0) & (kl_mean > KL_UNMOVED)
+            lo = active & (kl_mean < cfg.desired_kl / 2.0) & (kl_mean > 0.0)
             new = torch.where(hi, (lr / 1.5).clamp(min=1e-5), lr)
             lr.copy_(torch.where(lo, (lr * 1.5).clamp(max=1e-2), new))
         self._clip_and_step(grad, self.models.num_actor_params, *ADAM_BETAS)
@@ -196,4 +191,4 @@ class StackedPPO:
         self.adam_step.copy_(step)
 
 
-__all__ = ["ADAM_BETAS", "ADAM_EPS", "KL_UNMOVED", "StackedPPO"]
+__all__ = ["ADAM_BETAS", "ADAM_EPS", "StackedPPO"]

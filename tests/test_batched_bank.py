@@ -453,8 +453,16 @@ def _compiled_functions(batched: BatchedArmBank) -> list:
 def _compiled_against_eager(device: str, graphs: bool) -> None:
     """learner_compile: the compiled policy step, minibatch loss and optimizer step train as the eager
     functions do (same seeds, same draws; fused kernels round differently in the last bits), for one arm
-    on the whole batch (the human baseline) and for three arms on changing slots."""
-    cfg = _cfg()
+    on the whole batch (the human baseline) and for three arms on changing slots.
+
+    On CUDA with a fixed learning rate: rsl-rl's adaptive schedule raises the rate when the mean KL is
+    above 0 and below its target, and on an H100 (2026-12-21) the update's first minibatch, whose policy
+    has not moved, gave a KL of exactly 0 eagerly and 2e-14 compiled (two kernels evaluating one policy),
+    so the two runs took different rates from there. rsl-rl's own learner does the same wherever its
+    rollout and update kernels differ (the stock-parity tests here match it, rounding-level KL and all), so
+    that is rsl-rl's behaviour, not the compiled code's error; the schedule itself is compiled and checked
+    on the CPU, where the two KLs agree."""
+    cfg = _cfg(schedule="fixed") if device == "cuda" else _cfg()
     for num_arms, allocations in ((1, [_slices((0, 64))] * 2),
                                   (3, [_slices((0, 10), (10, 32), (32, 64)), _slices(None, (0, 40), (40, 64))])):
         _compiled_run_against_eager(cfg, num_arms, allocations, device, graphs)
@@ -462,8 +470,8 @@ def _compiled_against_eager(device: str, graphs: bool) -> None:
 
 def _compiled_run_against_eager(cfg: PPOConfig, num_arms: int, allocations, device: str, graphs: bool) -> None:
     """On the CPU Inductor's code matches eager to 1e-4; on CUDA its fused reductions round otherwise and PPO's
-    Adam steps grow that over the updates (0.13% in a value loss on an H100, 2026-12-21), so there the compiled
-    run is held to the drift of an eager run from one-ulp-nudged weights (``assert_within_rounding_drift``)."""
+    Adam steps grow that over the updates, so there the compiled run is held to the drift of an eager run from
+    one-ulp-nudged weights (``assert_within_rounding_drift``)."""
     runs, states, noises = [], [], []
     cases = [(False, False), (True, False)] + ([(False, True)] if device == "cuda" else [])
     for compile, nudged in cases:
