@@ -10,17 +10,12 @@
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
 # P-X were written on 2026-12-20/21 for sessions that got no machine (every start refused, each refusal ~1.5-3 min
 # of device time: try a pool once its stated wait is over, not more often). device_bundle.sh packs two parts: the
-# first call stashes .dev1, the second carries .dev2 and the work. Next, by the device time left: ~25 min, W then Z
-# (issue 14's live ant runs and humanoid training; issue 15's Allegro; issue 18's CUDA tests), then Y; or P (the
-# compiled learner's CUDA tests, with and without graphs, then split K = 1, 8, 16 compiled at N = 10; TESTS_ONLY=1:
-# the tests alone, ~3 min), S (Allegro's bench_sim on the re-posed scene, then the humanoid's full human-reward
-# training beside Allegro with Isaac Lab's rsl-rl settings, ~9 min) and V (ant's live D3RB runs, single and split,
-# for the replay check, ~5 min); with one work call, W (V, then T beside V's split run, ~8 min); with ~4 min, X (V's
-# single-mode run, then Allegro's bench_sim). U (T, then Allegro's bench_sim, ~7 min), T (the humanoid alone, ~4
-# min) and Q (Allegro bench_sim + part M's A/B of both settings) are the pieces. Y (~5 min): the fused rollout's
-# CUDA tests and whole-loop timing (issue 18). Z (~9 min, a second work call after W): Allegro's bench_sim, then
-# part M's A/B beside the CUDA tests of P and Y. Later: R (the compiled learner's
-# ant curve), N (humanoid curves, a group of 4 candidates a call: commit the JSON after each).
+# first call stashes .dev1, the second carries .dev2 and the work. W ran on 2026-12-21 (and V in part), then Z, Y's
+# timing, P (TESTS_ONLY=1) and R in a second session that day. Still to run: P's whole-loop timing of split K = 1,
+# 8, 16 compiled at N = 10 (~5 min, issue 18), V's split half (ant's live split run for the replay check, ~5 min),
+# N (humanoid curves, a group of 4 candidates a call: commit the JSON after each). The others are pieces: S, T, U, X
+# (humanoid / Allegro combinations), Q (Allegro bench_sim + part M's A/B), Y (the fused rollout's CUDA tests and
+# whole-loop timing), Z (Allegro's bench_sim, then part M's A/B beside the CUDA tests of P and Y).
 set -u
 out=${1:?out dir}
 part=${2:?part A, B or C}
@@ -95,7 +90,8 @@ live_ant() {  # mode budget: issue 14's live D3RB run on ant's shipped set (part
   cp "$f" "$out/" 2>/dev/null
 }
 allegro_bench() {  # issue 15: AllegroHand's bench_sim at 4096 and 8192 worlds (overflows, env loop vs physics only)
-  timeout 110 python experiments/bench_sim.py --tasks allegro_hand --worlds 4096 8192 --steps 200 2>&1 \
+  # (240 s: on a fresh machine its kernels compile first; 110 s printed no row on 2026-12-21)
+  timeout 240 python experiments/bench_sim.py --tasks allegro_hand --worlds 4096 8192 --steps 200 2>&1 \
     | grep -v Warning | tee "$out/bench_sim_allegro.txt"
 }
 compiled_tests() {  # box_s: issue 18's CUDA tests of the compiled learner, with and without graphs (-p no:logging

@@ -162,13 +162,14 @@ class OrsoConfig:
     learner_compile: bool = False
     """torch.compile the batched bank's policy step, PPO minibatch loss and optimizer step (``compiled.py``):
     their hundreds of small kernels fused into a few (7-9% faster whole loops on an H200). Falls back to
-    eager (logged) where compilation fails; costs a compilation at start-up. Batched bank only. Off by
-    default until its CUDA test passes (it passes on the CPU; docs/benchmarks.md, 2026-12-20)."""
+    eager (logged) where compilation fails; costs a compilation at start-up (about a minute). Batched bank
+    only. Its CUDA tests pass and its ant learning curve follows the eager one (docs/benchmarks.md,
+    2026-12-21); off by default: the start-up compilation outweighs 7-9% on short runs."""
     fused_rollout: bool = False
     """Capture the batched bank's rollout work into the env step's CUDA graphs (``collector.py``): a rollout
     step is three graph launches instead of five plus ~20 kernels from Python. The same computation in the
-    same order (equal to the unfused rollout on the CPU). Batched bank only. Off by default until its CUDA
-    test and a whole-loop timing have run on a GPU."""
+    same order (equal to the unfused rollout on the CPU; to rounding drift on CUDA). Batched bank only. Off
+    by default: on an H100 (2026-12-21) the whole loop was no faster with it (docs/benchmarks.md)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     seed: int = 0
     run_dir: str | None = None
