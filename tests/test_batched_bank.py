@@ -507,6 +507,25 @@ def _run_fields(run: list[dict], states: list[dict]) -> dict[str, list[float]]:
     return fields
 
 
+def test_rounding_drift_check_tells_rounding_from_a_change():
+    """The CUDA tests' yardstick (``assert_within_rounding_drift``) passes another rounding-level run (weights
+    nudged the other way) and fails a 2% change of one PPO coefficient; three arms on changing slots."""
+    allocations = [_slices((0, 10), (10, 32), (32, 64)), _slices(None, (0, 40), (40, 64))]
+
+    def fields(cfg: PPOConfig, nudge_seed: int | None = None) -> dict[str, list[float]]:
+        _, batched = _banks(3, cfg, seed=0)
+        if nudge_seed is not None:
+            nudge_one_ulp(batched.models.flat, seed=nudge_seed)
+        run = _own_sampling_run(batched, allocations, seed=5)
+        return _run_fields(run, [batched.arm_state_dict(k) for k in range(3)])
+
+    ref, twin = fields(_cfg()), fields(_cfg(), nudge_seed=0)
+    assert twin != ref
+    assert_within_rounding_drift(ref, fields(_cfg(), nudge_seed=1), twin)
+    with pytest.raises(AssertionError, match="one-ulp-nudged"):
+        assert_within_rounding_drift(ref, fields(_cfg(entropy_coef=0.0051)), twin)
+
+
 def test_compiled_learner_matches_eager_cpu():
     _compiled_against_eager("cpu", graphs=False)
 

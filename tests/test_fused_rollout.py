@@ -48,23 +48,13 @@ def _numbers(x) -> list:
     return [x]
 
 
-def _assert_same_learning(a: Orso, b: Orso, rel: float) -> None:
-    """Every selection step's allocation, utilities, losses and components, and the final weights."""
+def _assert_same_learning(a: Orso, b: Orso) -> None:
+    """Every selection step's allocation, utilities, losses and components, and the final weights, bit for bit."""
     assert len(a.history) == len(b.history) > 0
     for ra, rb in zip(a.history, b.history, strict=True):
         for key in _LEARNED:
-            na, nb = _numbers(ra[key]), _numbers(rb[key])
-            if rel == 0.0 or key == "allocation":
-                assert na == nb, f"step {ra['step']}: {key} differs"
-            else:  # (None: an arm without slots this step, where both runs must have none)
-                assert [x is None for x in na] == [x is None for x in nb], f"step {ra['step']}: {key} differs"
-                na, nb = ([float(x) for x in n if x is not None] for n in (na, nb))
-                assert na == pytest.approx(nb, rel=rel, abs=1e-6), f"step {ra['step']}: {key} differs"
-    flat_a, flat_b = a.bank.models.flat.detach().cpu(), b.bank.models.flat.detach().cpu()
-    if rel == 0.0:
-        assert torch.equal(flat_a, flat_b)
-    else:
-        torch.testing.assert_close(flat_a, flat_b, rtol=rel, atol=1e-5)
+            assert _numbers(ra[key]) == _numbers(rb[key]), f"step {ra['step']}: {key} differs"
+    assert torch.equal(a.bank.models.flat.detach().cpu(), b.bank.models.flat.detach().cpu())
 
 
 def _learned_fields(orso: Orso) -> dict[str, list[float]]:
@@ -76,13 +66,23 @@ def _learned_fields(orso: Orso) -> dict[str, list[float]]:
     return fields
 
 
+def _assert_learns_within_rounding_drift(unfused: Orso, fused: Orso, twin: Orso) -> None:
+    """The CUDA comparison: the same allocations, every other learned number within the drift of ``twin``
+    (the unfused run from one-ulp-nudged weights)."""
+    for a, b in ((unfused, fused), (unfused, twin)):
+        assert [r["allocation"] for r in a.history] == [r["allocation"] for r in b.history]
+    assert_within_rounding_drift(_learned_fields(unfused), _learned_fields(fused), _learned_fields(twin))
+
+
 @pytest.mark.parametrize("mode", ["split", "single"])
 def test_fused_rollout_learns_as_the_unfused_one_cpu(tmp_path, mode):
     unfused, fused = _run(tmp_path, False, mode, "cpu"), _run(tmp_path, True, mode, "cpu")
     assert fused.collector.fused and fused.env._policy_step_graphs  # the fused path really ran
     assert not unfused.env._policy_step_graphs
-    _assert_same_learning(unfused, fused, rel=0.0)
-    _assert_same_learning(unfused, fused, rel=1e-4)  # the CUDA test's comparison, on runs that must pass it
+    _assert_same_learning(unfused, fused)
+    twin = _run(tmp_path, False, mode, "cpu", nudged=True)
+    assert _learned_fields(twin) != _learned_fields(unfused)  # the nudge reached the learning
+    _assert_learns_within_rounding_drift(unfused, fused, twin)  # the CUDA test's comparison, on runs that pass it
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
@@ -92,6 +92,4 @@ def test_fused_rollout_graphs_learn_as_the_unfused_graphs_cuda(tmp_path, mode):
     twin = _run(tmp_path, False, mode, "cuda", nudged=True)
     assert fused.env._policy_step_graphs and fused.env.step_capture_errors() == {}
     assert all(call.captured for call, _ in fused.env._policy_step_graphs.values())
-    for a, b in ((unfused, fused), (unfused, twin)):
-        assert [r["allocation"] for r in a.history] == [r["allocation"] for r in b.history]
-    assert_within_rounding_drift(_learned_fields(unfused), _learned_fields(fused), _learned_fields(twin))
+    _assert_learns_within_rounding_drift(unfused, fused, twin)
