@@ -162,9 +162,9 @@ class OrsoConfig:
     learner_compile: bool = False
     """torch.compile the batched bank's policy step, PPO minibatch loss and optimizer step (``compiled.py``):
     their hundreds of small kernels fused into a few (7-9% faster whole loops on an H200). Falls back to
-    eager (logged) where compilation fails; costs a compilation at start-up (about a minute). Batched bank
-    only. Its CUDA tests pass and its ant learning curve follows the eager one (docs/benchmarks.md,
-    2026-12-21); off by default: the start-up compilation outweighs 7-9% on short runs."""
+    eager (logged) where compilation fails; costs a compilation at start-up. Batched bank only. Its CUDA
+    tests pass and its ant learning curve follows the eager one (docs/benchmarks.md, 2026-12-21); off by
+    default while one seed of one task is the evidence for its curve."""
     fused_rollout: bool = False
     """Capture the batched bank's rollout work into the env step's CUDA graphs (``collector.py``): a rollout
     step is three graph launches instead of five plus ~20 kernels from Python. The same computation in the
