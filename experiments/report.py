@@ -303,8 +303,8 @@ def live_report(results: Path, groups: dict) -> str:
                      f"{b:.3g} | {len(sets)} | {trained:.4g} ({best['name']}) | {mu:.4g} ± {h:.2g} (2.5-97.5%: "
                      f"{lo:.4g}-{hi:.4g}) | {'yes' if lo <= trained <= hi else 'no'} | {summ['task_score']:.4g} "
                      f"({summ['best_candidate']}) |")
-        evaluated = arms.get(summ["best_candidate"], {}).get("last_utility")  # the evaluated arm's, in training
-        if math.isfinite(_finite_or(evaluated, math.nan)):
+        evaluated = _finite_or(arms.get(summ["best_candidate"], {}).get("last_utility"), math.nan)  # in training
+        if math.isfinite(evaluated):
             gaps.append(f"{path.stem}: {summ['best_candidate']} {summ['task_score']:.4g} in the final evaluation "
                         f"against {evaluated:.4g} in its last training step")
         if live["mode"] == "single":  # a replay's pulls are single-mode selection steps, as the live run's are
