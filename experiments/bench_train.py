@@ -24,8 +24,10 @@ each K also gets a row of the env loop alone with its K rewards (split's slots, 
 split's gap that is the rewards', not the learners'.
 Single mode times the round-robin selector after every arm has had a step, so each arm's captured env
 step exists (a long run captures each once); the selector's choice does not change an iteration's cost.
-The physics cost depends on the actions (a falling humanoid has more contacts than one standing), so the
-env loop alone is timed under random actions, as the reference figures in docs/benchmarks.md are.
+The physics cost depends on the actions (a falling humanoid has more contacts than one standing): the env
+loop alone is timed under uniform random actions, as the reference figures in docs/benchmarks.md are, and each
+whole-loop case also against the env alone replaying one of its own rollouts from the same start state
+(``env_reference.py``, the column "vs env alone on the loop's actions"): the learner's share alone.
 Under torchrun each rank simulates --worlds worlds; rates are of all ranks together (every rank's env
 steps over the slowest rank's time), and of each rank.
 """
@@ -41,6 +43,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
+from env_reference import record_rollout, time_replay  # experiments/ (this script's folder)
 
 from orso_warp import distributed, slot_storage
 from orso_warp.arms import PPOConfig
@@ -87,20 +90,25 @@ def env_loop_alone(run: Orso) -> Callable[[], None]:
     return iteration
 
 
-def time_case(cfg: OrsoConfig, steps: int, warmup: int, env_alone: bool = False) -> tuple[float, list[float]]:
+def time_case(cfg: OrsoConfig, steps: int, warmup: int, env_alone: bool = False
+              ) -> tuple[float, list[float], float | None]:
     """Env-steps/s of ``steps`` selection steps of the whole loop, or with ``env_alone`` of the env loop alone
-    on the same run's env (TensorBoard logging off: host-side I/O only)."""
+    on the same run's env (TensorBoard logging off: host-side I/O only); for the whole loop (unfused) also the
+    env alone replaying one of the loop's own rollouts (``env_reference.py``), every rank's worlds together."""
     run = Orso(cfg)
     run.log.iteration = lambda *args, **kwargs: None
     try:
         rate = timed(run, env_loop_alone(run) if env_alone else run.selection_step, steps, warmup)
+        replay = None
+        if not env_alone and not cfg.fused_rollout:
+            replay = sum(distributed.all_gather_object(time_replay(run, record_rollout(run), steps)))
         errors = run.bank.compile_errors() if cfg.learner_compile else {}
         if errors:  # a compiled case that ran eagerly would time the eager learner under the compiled label
             raise RuntimeError(f"torch.compile fell back to eager: {errors}")
         errors = run.env.step_capture_errors()
         if errors:  # so would a case whose env step (fused or not) could not be captured
             raise RuntimeError(f"an env step graph fell back to eager: {errors}")
-        return rate
+        return (*rate, replay)
     finally:
         run.close()
 
@@ -162,8 +170,8 @@ def main() -> None:
     say(f"device: {card}  date: {time.strftime('%Y-%m-%d')}  task: {args.task}{procs}  PPO: {ppo.num_steps_per_env} "
         f"steps x {ppo.num_learning_epochs} epochs x {ppo.num_mini_batches} minibatches, MLP {mlp}; "
         f"{args.steps} timed selection steps of {n_per_step} iteration(s) per case")
-    say("| case | K | worlds | learner | env-steps/s | vs env loop alone | per rank |")
-    say("|---|---|---|---|---|---|---|")
+    say("| case | K | worlds | learner | env-steps/s | vs env loop alone | vs env alone on the loop's actions | per rank |")
+    say("|---|---|---|---|---|---|---|---|")
 
     t_start = time.perf_counter()
     for worlds in args.worlds:
@@ -174,15 +182,17 @@ def main() -> None:
             nonlocal alone
             env_alone = name.startswith(ENV_ALONE)
             try:
-                rate, per_rank = time_case(c, args.steps, warmup, env_alone)
+                rate, per_rank, replay = time_case(c, args.steps, warmup, env_alone)
             except Exception as e:  # noqa: BLE001 - a benchmark reports what broke and goes on
-                say(f"| {name} | {k} | {worlds} | {learner} | failed: {type(e).__name__}: {e} | - | - |", flush=True)
+                say(f"| {name} | {k} | {worlds} | {learner} | failed: {type(e).__name__}: {e} | - | - | - |",
+                    flush=True)
                 return
             if name == ENV_ALONE:
                 alone = rate
             ratio = f"**{rate / alone:.2f}**" if alone and name != ENV_ALONE else "-"
+            own = f"**{rate / replay:.2f}** (env {replay / 1e3:.1f} k)" if replay else "-"
             ranks = ", ".join(f"{r / 1e3:.1f} k" for r in per_rank)
-            say(f"| {name} | {k} | {worlds} | {learner} | {rate / 1e3:.1f} k | {ratio} | {ranks} |", flush=True)
+            say(f"| {name} | {k} | {worlds} | {learner} | {rate / 1e3:.1f} k | {ratio} | {own} | {ranks} |", flush=True)
 
         case(ENV_ALONE, 0, "-", cfg(worlds, baseline="human"), args.warmup)
 

@@ -301,6 +301,17 @@ P)
   timeout 300 python experiments/bench_train.py --worlds 4096 --ks 1 8 16 --modes split --compile on --no-stock \
     --steps 2 --warmup 1 --iters-per-step 0 2>&1 | grep -v "Warning\|DEBUG" | grep "|\|device\|all cases" | tee "$out/bench_compile_k16.txt"
   ;;
+A2)
+  # Issue 18 (2026-12-21, third session): where the one learner's and split K = 8's iterations go, compiled, at
+  # N = 1 and N = 10, each beside the env alone under uniform, N(0, 1) and the loop's own actions (replayed from
+  # the same start state, env_reference.py), and the update's kernels (~6 min)
+  prof() { python experiments/profile_iteration.py --task humanoid --bank batched --precision tf32 --compile \
+    --timeline-only "$@" 2>&1 | grep "|\|humanoid\|the env\|fell back\|update alone\|Error"; }
+  timeout 170 bash -c "$(declare -f prof); prof --baseline human --update-kernels" | tee "$out/profile_one.txt"
+  timeout 130 bash -c "$(declare -f prof); prof --baseline human --iters-per-step 10 --iters 2" | tee "$out/profile_one_n10.txt"
+  timeout 170 bash -c "$(declare -f prof); prof --mode split --k 8 --iters-per-step 5 --iters 2 --update-kernels" \
+    | tee "$out/profile_split.txt"
+  ;;
 Y)
   # Issue 18: fused_rollout (the batched bank's rollout inside the env step's graphs, 2026-12-21): its CUDA tests,
   # then the whole loop with and without it, one arm and ORSO single / split K = 8 (~5 min)

@@ -28,6 +28,7 @@ import functools
 import time
 
 import torch
+from env_reference import record_rollout, replay_difference, time_replay  # experiments/ (this script's folder)
 from torch.profiler import ProfilerActivity, profile, record_function
 
 from orso_warp.config import OrsoConfig, PPOConfig
@@ -52,6 +53,11 @@ def main() -> None:
     ap.add_argument("--bank", default="batched", choices=("stock", "batched"))
     ap.add_argument("--mode", default="single", choices=("single", "split"))
     ap.add_argument("--k", type=int, default=8, help="split mode: blocks of the batch (the arms are the shipped set's candidates)")
+    ap.add_argument("--baseline", default="none", choices=("none", "human"),
+                    help="human: one learner on the human reward (bench_train.py's 'one learner' case)")
+    ap.add_argument("--iters-per-step", type=int, default=1, help="PPO iterations per selection step (N)")
+    ap.add_argument("--update-kernels", action="store_true",
+                    help="also profile one update alone: its top kernels by GPU time")
     ap.add_argument("--warmup", type=int, default=3, help="selection steps before the profiled one")
     ap.add_argument("--precision", default="tf32", choices=("fp32", "tf32"), help="OrsoConfig.learner_precision")
     ap.add_argument("--compile", action="store_true", help="OrsoConfig.learner_compile")
@@ -61,7 +67,8 @@ def main() -> None:
     ap.add_argument("--trace", default=None)
     args = ap.parse_args()
     cfg = OrsoConfig(task=args.task, num_envs=args.num_envs, bank=args.bank, mode=args.mode,
-                     num_blocks=args.k if args.mode == "split" else 8, n_iters=100, budget=100.0, iters_per_step=1,
+                     num_blocks=args.k if args.mode == "split" else 8, n_iters=100, budget=100.0,
+                     iters_per_step=args.iters_per_step, baseline=args.baseline,
                      record_episodes=0, eval_episodes=0, progress=False, ppo=PPOConfig(),
                      learner_precision=args.precision, learner_compile=args.compile,
                      fused_rollout=args.fused)
@@ -83,25 +90,37 @@ def main() -> None:
     for obj, name, label in targets:
         timeline.wrap(obj, name, label)
     wall = timeline.run(run.selection_step, args.iters)
-    timeline.report(f"{head}, CUDA-event timeline of {args.iters} selection steps, no profiler: "
-                    f"{wall * 1e3 / args.iters:.1f} ms wall per iteration "
-                    f"({cfg.num_envs * T * args.iters / wall / 1e3:.0f} k env-steps/s)", args.iters)
+    its = args.iters * cfg.steps_per_selection
+    timeline.report(f"{head}, N={cfg.steps_per_selection}, CUDA-event timeline of {args.iters} selection steps, "
+                    f"no profiler: {wall * 1e3 / its:.1f} ms wall per iteration "
+                    f"({cfg.num_envs * T * its / wall / 1e3:.0f} k env-steps/s)", its)
+    for obj, name, fn in originals:
+        setattr(obj, name, fn)
     alone = Timeline()
     alone.wrap(run.env, "step", "env.step")
     actions = torch.empty(run.env.num_envs, run.env.num_actions, device=run.device)
+    draws = {"uniform": lambda: actions.uniform_(-1.0, 1.0), "normal": lambda: actions.normal_()}
 
-    def env_alone() -> None:
+    def env_alone(draw: str = "uniform") -> None:
         with torch.inference_mode():
             for _ in range(T):
-                run.env.step(actions.uniform_(-1.0, 1.0))
+                run.env.step(draws[draw]())
 
-    wall = alone.run(env_alone, args.iters)
-    alone.report(f"the env alone, {T} steps of uniform random actions x {args.iters}: "
-                 f"{wall * 1e3 / args.iters:.1f} ms wall per {T} steps", args.iters)
-    for obj, name, fn in originals:
-        setattr(obj, name, fn)
+    for draw, what in (("uniform", "uniform random actions"), ("normal", "N(0, 1) actions (clamped by the env)")):
+        wall = alone.run(functools.partial(env_alone, draw), args.iters)
+        alone.report(f"the env alone, {T} steps of {what} x {args.iters}: "
+                     f"{wall * 1e3 / args.iters:.1f} ms wall per {T} steps", args.iters)
+    del run.env.step  # the wrapped step (an instance attribute) off again
+    if not args.fused:  # the env alone on the loop's own actions from the same start state (env_reference.py)
+        rec = record_rollout(run)
+        rate = time_replay(run, rec, args.iters)
+        print(f"\nthe env alone replaying one of the loop's rollouts ({T} steps) x {args.iters}: "
+              f"{cfg.num_envs * T / rate * 1e3:.2f} ms of GPU timeline per {T} steps; its end state "
+              f"{replay_difference(run, rec):.2g} (max |qpos| difference) from the loop's")
     if args.compile and run.bank.compile_errors():
         print("torch.compile fell back to eager:", run.bank.compile_errors())
+    if args.update_kernels:
+        update_kernels(run)
     if args.timeline_only:
         run.close()
         return
@@ -136,6 +155,27 @@ def main() -> None:
     print("|---|---|---|---|---|")
     print_range(prof.key_averages(), "env.step", wall)
     run.close()
+
+
+def update_kernels(run: Orso) -> None:
+    """One rollout unprofiled, then its update alone under the profiler: the update's kernels by GPU time
+    (replayed from its CUDA graph, the kernels are still traced one by one)."""
+    bank, T = run.bank, run.cfg.ppo.num_steps_per_env
+    slot_arm = run.slots.slot_arm
+    run.obs = run.collector.rollout(bank, run.obs, slot_arm)
+    torch.cuda.synchronize()
+    with profile(activities=[ProfilerActivity.CUDA]) as prof:
+        bank.update()
+        torch.cuda.synchronize()
+    events = [e for e in prof.key_averages() if e.self_device_time_total > 0]
+    total = sum(e.self_device_time_total for e in events)
+    print(f"\none update alone ({T} steps x {run.cfg.num_envs} worlds), under the profiler: {total / 1e3:.2f} ms of "
+          f"kernels, {sum(e.count for e in events)} kernel launches")
+    print("| kernel | calls | GPU ms | share |")
+    print("|---|---|---|---|")
+    for e in sorted(events, key=lambda e: -e.self_device_time_total)[:25]:
+        print(f"| {e.key[:90]} | {e.count} | {e.self_device_time_total / 1e3:.3f} | "
+              f"{e.self_device_time_total / total:.1%} |")
 
 
 class Timeline:
