@@ -312,6 +312,20 @@ A2)
   timeout 170 bash -c "$(declare -f prof); prof --mode split --k 8 --iters-per-step 5 --iters 2 --update-kernels" \
     | tee "$out/profile_split.txt"
   ;;
+B2)
+  # Issue 18 (2026-12-21, third session), after the aligned parameter layout and the one-arm matmul: the one
+  # learner's profile with the update's kernels, the whole loop at 4096 worlds compiled (K = 1, 8, 16, single and
+  # split, N = 10 as a humanoid training runs) and the eager one learner, then the bank's CUDA tests (~9 min)
+  prof() { python experiments/profile_iteration.py --task humanoid --bank batched --precision tf32 --compile \
+    --timeline-only "$@" 2>&1 | grep "|\|humanoid\|the env\|fell back\|update alone\|Error"; }
+  timeout 120 bash -c "$(declare -f prof); prof --baseline human --update-kernels" | tee "$out/profile_one.txt"
+  bt() { python experiments/bench_train.py --worlds 4096 --no-stock --steps 2 --warmup 1 --iters-per-step 0 "$@" \
+    2>&1 | grep -v "Warning\|DEBUG" | grep "|\|device\|all cases\|Error"; }
+  timeout 300 bash -c "$(declare -f bt); bt --ks 1 8 16 --compile on" | tee "$out/bench_4096.txt"
+  timeout 60 bash -c "$(declare -f bt); bt --ks 1 --modes single" | tee "$out/bench_4096_eager.txt"
+  timeout 90 python -m pytest -q tests/test_batched_bank.py -k cuda -p no:logging --tb=short 2>&1 \
+    | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
+  ;;
 Y)
   # Issue 18: fused_rollout (the batched bank's rollout inside the env step's graphs, 2026-12-21): its CUDA tests,
   # then the whole loop with and without it, one arm and ORSO single / split K = 8 (~5 min)

@@ -169,7 +169,7 @@ class BatchedArmBank(ArmBank):
         """Actor mean (N, A) and critic value (N,) for every slot of the static obs inputs."""
         m, st = self.models, self.storage
         arm = st.r_arm
-        P = m.pieces(m.flat.detach()[arm])
+        P = m.pieces(m.flat.detach()[st.weight_rows(arm)])
         v = m.mlp("critic", P, m.normalize("critic", self._in_obs["critic"][st.r_slot], arm))
         v = v.reshape(-1)[st.slot_pos] * st.owned
         mu = None

@@ -80,6 +80,8 @@ class SlotRolloutStorage:
         self.arm_used = torch.zeros(K, **li)
         """(num_arms,) samples of each arm's rollout, L = n * T."""
         self.arm_active = torch.zeros(K, dtype=torch.bool, device=dev)
+        self.one_arm = torch.zeros(1, **li)
+        """(1,) the arm holding slots when at most one does (``max_active_arms == 1``), else 0."""
 
     def set_allocation(self, slices: list[slice | None]) -> None:
         """Rewrite the index buffers for arm k owning ``slices[k]`` (host-side, then copied in place)."""
@@ -135,8 +137,16 @@ class SlotRolloutStorage:
             (self.u_arm, u_arm), (self.u_pos, u_pos), (self.u_mask, u_mask), (self.arm_n, arm_n),
             (self.arm_start, arm_start), (self.arm_mb_lo, mb_lo), (self.arm_mb_size, mb_size),
             (self.arm_used, arm_n * T), (self.arm_active, arm_n > 0),
+            (self.one_arm, (arm_n > 0).long().argmax().view(1)),
         ):  # fmt: skip
             dst.copy_(src)
+
+    def weight_rows(self, block_arm: torch.Tensor) -> torch.Tensor:
+        """Which rows of the stacked parameters the blocks' weights come from: each block's arm
+        (``block_arm``, ``r_arm`` or ``u_arm``), or, where one arm holds every slot (``max_active_arms`` 1),
+        that arm's row once: the forward pass is then one matmul over every block's rows
+        (``StackedActorCritic.mlp``), the unused blocks' rows masked as before."""
+        return self.one_arm if self.max_active_arms == 1 else block_arm
 
     def arm_sum_slots(self, x: torch.Tensor) -> torch.Tensor:
         """Per-arm sum (K, ...) of a per-slot tensor (N, ...)."""

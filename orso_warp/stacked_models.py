@@ -3,7 +3,17 @@
 Every arm's actor and critic parameters live in one flat tensor ``flat`` (num_arms, num_params), in
 rsl-rl's parameter order (actor then critic; Linear weights stored transposed, (in, out), for
 ``bmm``). A forward pass gathers one row per *block* of samples (every block belongs to one arm) and
-runs ``baddbmm`` over all blocks at once. The models are rsl-rl 6.x ``MLPModel`` actor and critic with
+runs ``baddbmm`` over all blocks at once; where one arm owns every block (ORSO's single mode, one
+learner), one row for all of them and one ``addmm`` over all rows.
+
+The stored layout is padded for the GPU's matmul kernels: each piece starts at a multiple of
+``ALIGN`` floats (so does each arm's row), and a Linear layer is stored (in, out) with both sizes
+rounded up to a multiple of ``DIM_PAD`` (67 observations -> 72 rows, 21 actions -> 24 columns), the
+extra rows and columns zero. On an H100 an odd row length (136491 parameters for the humanoid, 67
+observations, 21 actions) left cuBLAS only its unaligned kernels, most of the update's time
+(docs/benchmarks.md, 2026-12-21). The padding is never a parameter of the model: inputs are padded with
+zeros and outputs cut back, so its gradient is exactly zero and Adam leaves it at zero
+(``real_mask`` marks the parameters). The models are rsl-rl 6.x ``MLPModel`` actor and critic with
 a ``GaussianDistribution`` (scalar std parameter clamped to [1e-6, 1e6]) and ``EmpiricalNormalization``
 (eps 1e-2); conversion to and from those modules keeps checkpoints in rsl-rl's own format.
 """
@@ -28,6 +38,24 @@ LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 ENTROPY_CONST = 0.5 + 0.5 * math.log(2 * math.pi)
 NORM_EPS = 1e-2  # EmpiricalNormalization's default, as MLPModel builds it
 STD_RANGE = (1e-6, 1e6)  # GaussianDistribution's default clamp
+ALIGN = 32
+"""Every stored piece (and every arm's row) starts at a multiple of this many floats (128 bytes)."""
+DIM_PAD = 8
+"""Linear layers are stored with their input and output sizes rounded up to a multiple of this."""
+
+
+def _round_up(n: int, m: int) -> int:
+    return -(-n // m) * m
+
+
+def stored_shape(name: str, shape: tuple[int, ...]) -> tuple[int, ...]:
+    """How a parameter of rsl-rl shape ``shape`` is stored: a Linear weight (out, in) as (in', out'), a
+    bias (out,) as (out',), both sizes rounded up to DIM_PAD; anything else as it is."""
+    if name.endswith("weight") and len(shape) == 2:
+        return _round_up(shape[1], DIM_PAD), _round_up(shape[0], DIM_PAD)
+    if name.endswith("bias"):
+        return (_round_up(shape[0], DIM_PAD),)
+    return shape
 
 
 def log_prob(a: torch.Tensor, mu: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
@@ -51,26 +79,37 @@ class StackedActorCritic:
 
         models = [self.new_models() for _ in range(K)]  # rsl-rl's own initialisation, K draws in arm order
         self.layout: list[tuple[str, str, tuple[int, ...], int, int]] = []
-        """(net, parameter name, rsl-rl shape, offset, size) of every parameter, in rsl-rl's order."""
+        """(net, parameter name, rsl-rl shape, offset, stored size) of every parameter, in rsl-rl's order."""
         off = 0
+        self._chunks: list[int] = []
+        """``flat``'s row as consecutive chunks: each piece, then the gap to the next aligned offset."""
         for net, model in zip(("actor", "critic"), models[0]):
             for name, p in model.named_parameters():
-                self.layout.append((net, name, tuple(p.shape), off, p.numel()))
-                off += p.numel()
+                size = math.prod(stored_shape(name, tuple(p.shape)))
+                self.layout.append((net, name, tuple(p.shape), off, size))
+                gap = _round_up(off + size, ALIGN) - off - size
+                self._chunks += [size, gap]
+                off += size + gap
             if net == "actor":
                 self.num_actor_params = off
+                """Where the critic's parameters start (the actor's gradient norm is over [0, this))."""
         self.num_params = off
-        self._sizes = [e[4] for e in self.layout]
         self._linear = {
             net: [e[1] for e in self.layout if e[0] == net and e[1].startswith("mlp.") and len(e[2]) == 2]
             for net in ("actor", "critic")
         }
+        self._out_dim = {net: next(e[2][0] for e in reversed(self.layout) if e[0] == net and e[1] in self._linear[net])
+                         for net in ("actor", "critic")}
         std_entry = next(e for e in self.layout if e[1] == "distribution.std_param")
         self.std_name, self.std_offset = f"actor.{std_entry[1]}", std_entry[3]
 
         # Written in place only: captured CUDA graphs hold these addresses.
         self.flat = torch.zeros(K, self.num_params, device=dev, requires_grad=True)
-        """(num_arms, num_params) actor+critic parameters of every arm."""
+        """(num_arms, num_params) actor+critic parameters of every arm (padding zero, module docstring)."""
+        self.real_mask = torch.zeros(self.num_params, dtype=torch.bool, device=dev)
+        """(num_params,) True where ``flat`` holds a parameter of the rsl-rl models, False on padding."""
+        for _, name, shape, off, size in self.layout:
+            self.real_mask[off : off + size] = self.to_flat(name, torch.ones(shape, device=dev)).bool()
         D = {net: sum(obs[g].shape[-1] for g in self.obs_groups[net]) for net in ("actor", "critic")}
         self.obs_dim = D
         self.norm = {
@@ -102,15 +141,28 @@ class StackedActorCritic:
 
     @staticmethod
     def to_flat(name: str, t: torch.Tensor) -> torch.Tensor:
-        """An rsl-rl parameter (or its Adam moment) as its flat segment."""
-        return (t.t() if name.endswith("weight") and t.dim() == 2 else t).reshape(-1)
+        """An rsl-rl parameter (or its Adam moment) as its stored flat segment (padding zero)."""
+        shape = tuple(t.shape)
+        stored = stored_shape(name, shape)
+        if stored == shape and not (name.endswith("weight") and t.dim() == 2):
+            return t.reshape(-1)
+        out = t.new_zeros(stored)
+        if t.dim() == 2:  # a Linear weight (out, in), stored transposed
+            out[: shape[1], : shape[0]] = t.t()
+        else:
+            out[: shape[0]] = t
+        return out.reshape(-1)
 
     @staticmethod
     def from_flat(name: str, shape: tuple[int, ...], seg: torch.Tensor) -> torch.Tensor:
         """Inverse of ``to_flat``: a tensor of its own (a view would alias the stacked storage, and
         ``torch.save`` of a view writes the whole storage it belongs to)."""
+        stored = stored_shape(name, shape)
         if name.endswith("weight") and len(shape) == 2:
-            return seg.reshape(shape[1], shape[0]).t().clone(memory_format=torch.contiguous_format)
+            w = seg.reshape(stored)[: shape[1], : shape[0]]
+            return w.t().clone(memory_format=torch.contiguous_format)
+        if name.endswith("bias"):
+            return seg[: shape[0]].clone()
         return seg.reshape(shape).clone()
 
     @torch.no_grad()
@@ -161,25 +213,38 @@ class StackedActorCritic:
 
     # -- batched forward -------------------------------------------------------------------------------
     def pieces(self, F: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Split block-gathered parameters (blocks, num_params) into named (blocks, ...) views."""
+        """Split block-gathered parameters (blocks, num_params) into named (blocks, ...) views (stored
+        shapes: weights (blocks, in', out'), biases (blocks, 1, out'); one split, so its backward is one
+        kernel)."""
         out = {}
-        for (net, name, shape, _, _), piece in zip(self.layout, F.split(self._sizes, dim=1)):
+        for (net, name, shape, _, _), piece in zip(self.layout, F.split(self._chunks, dim=1)[::2]):
+            stored = stored_shape(name, shape)
             if name.endswith("weight") and len(shape) == 2:
-                out[f"{net}.{name}"] = piece.view(-1, shape[1], shape[0])  # (blocks, in, out)
+                out[f"{net}.{name}"] = piece.view(-1, *stored)
             elif name.endswith("bias"):
-                out[f"{net}.{name}"] = piece.view(-1, 1, shape[0])  # (blocks, 1, out)
+                out[f"{net}.{name}"] = piece.view(-1, 1, stored[0])
             else:
                 out[f"{net}.{name}"] = piece
         return out
 
     def mlp(self, net: str, P: dict[str, torch.Tensor], x: torch.Tensor) -> torch.Tensor:
-        """(blocks, rows, in) -> (blocks, rows, out) through ``net``'s MLP with per-block weights."""
+        """(blocks, rows, in) -> (blocks, rows, out) through ``net``'s MLP with per-block weights; with one
+        weight set for every block (``P``'s pieces of leading size 1), one matmul over all rows."""
         layers = self._linear[net]
+        blocks, rows, d_in = x.shape
+        w_in = P[f"{net}.{layers[0]}"].shape[1]
+        if w_in != d_in:  # the stored input size (module docstring): zero columns
+            x = torch.nn.functional.pad(x, (0, w_in - d_in))
+        one_set = P[f"{net}.{layers[0]}"].shape[0] == 1
+        if one_set:
+            x = x.reshape(blocks * rows, w_in)
         for i, wname in enumerate(layers):
-            x = torch.baddbmm(P[f"{net}.{wname[:-6]}bias"], x, P[f"{net}.{wname}"])
+            w, b = P[f"{net}.{wname}"], P[f"{net}.{wname[:-6]}bias"]
+            x = torch.addmm(b[0, 0], x, w[0]) if one_set else torch.baddbmm(b, x, w)
             if i < len(layers) - 1:
                 x = self._act(x)
-        return x
+        out = self._out_dim[net]
+        return x[..., :out].reshape(blocks, rows, out)
 
     def normalize(self, net: str, x: torch.Tensor, arm: torch.Tensor) -> torch.Tensor:
         """Per-arm empirical normalisation of (blocks, rows, D) with each block's arm ``arm`` (blocks,)."""

@@ -136,7 +136,7 @@ class StackedPPO:
         them): the loss summed over active arms (to differentiate w.r.t. ``flat``), the (K, 3) value,
         surrogate and entropy losses, and each arm's mean KL to its rollout policy (K,)."""
         cfg, m, st = self.cfg, self.models, self.storage
-        P = m.pieces(flat.index_select(0, st.u_arm))  # backward: one index_add
+        P = m.pieces(flat.index_select(0, st.weight_rows(st.u_arm)))  # backward: one index_add
         mu = m.mlp("actor", P, xa)
         std = m.std(P[m.std_name])[:, None]
         values = m.mlp("critic", P, xc).squeeze(-1)

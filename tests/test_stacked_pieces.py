@@ -99,7 +99,7 @@ def test_clipped_adam_step_matches_torch_per_arm():
     opts = [torch.optim.Adam([*a.parameters(), *c.parameters()], lr=cfg.learning_rate, betas=ADAM_BETAS)
             for a, c in actors_critics]
     for _ in range(3):
-        grad = torch.randn(len(SLICES), models.num_params, generator=g)
+        grad = torch.randn(len(SLICES), models.num_params, generator=g) * models.real_mask  # padding: no gradient
         for k, (actor, critic) in enumerate(actors_critics):
             if SLICES[k] is None:
                 continue
