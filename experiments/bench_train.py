@@ -123,8 +123,9 @@ def main() -> None:
                    help="learner matmul precision of the batched cases (OrsoConfig.learner_precision)")
     p.add_argument("--blocks-per-arm", type=int, nargs="+", default=[slot_storage.BLOCKS_PER_ARM],
                    help="the batched bank's blocks per arm (its matmuls' shapes: rows per block ~ N / (blocks x K))")
-    p.add_argument("--compile", nargs="+", default=["off"], choices=("off", "on"),
-                   help="OrsoConfig.learner_compile of the batched cases (on: torch.compile'd policy step and minibatch)")
+    p.add_argument("--compile", nargs="+", default=["off"], choices=("off", "on", "autotune"),
+                   help="OrsoConfig.learner_compile of the batched cases (on: torch.compile'd policy step and "
+                        "minibatch; autotune: with learner_compile_mode='max-autotune')")
     p.add_argument("--fused", nargs="+", default=["off"], choices=("off", "on"),
                    help="OrsoConfig.fused_rollout of the batched cases (on: the bank's rollout inside the env step's graphs)")
     p.add_argument("--no-stock", action="store_true", help="skip the one-stock-learner reference case")
@@ -208,8 +209,10 @@ def main() -> None:
                                                                    args.compile, args.fused):
             slot_storage.BLOCKS_PER_ARM = blocks  # read when each case builds its bank
             learner = (f"batched {precision}" + (f", {blocks} blocks/arm" if len(args.blocks_per_arm) > 1 else "")
-                       + (", compiled" if comp == "on" else "") + (", fused rollout" if fused == "on" else ""))
-            learner_kw = dict(learner_precision=precision, learner_compile=comp == "on", fused_rollout=fused == "on")
+                       + {"off": "", "on": ", compiled", "autotune": ", compiled max-autotune"}[comp]
+                       + (", fused rollout" if fused == "on" else ""))
+            learner_kw = dict(learner_precision=precision, learner_compile=comp != "off", fused_rollout=fused == "on",
+                              learner_compile_mode="max-autotune" if comp == "autotune" else "default")
             if k == 1:
                 case("one learner", 1, learner, cfg(worlds, baseline="human", **learner_kw), args.warmup)
                 continue

@@ -326,6 +326,23 @@ B2)
   timeout 90 python -m pytest -q tests/test_batched_bank.py -k cuda -p no:logging --tb=short 2>&1 \
     | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
   ;;
+C2)
+  # Issue 18 (after B2): max-autotune and the fused rollout on the compiled one learner at 4096 worlds, then the
+  # compiled whole loop at 8192 worlds (K = 1, 8, 16, single and split, N = 10) (~9 min)
+  bt() { python experiments/bench_train.py --no-stock --steps 2 --warmup 1 --iters-per-step 0 "$@" \
+    2>&1 | grep -v "Warning\|DEBUG" | grep "|\|device\|all cases\|Error"; }
+  timeout 170 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --compile on autotune" | tee "$out/bench_autotune.txt"
+  timeout 60 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --compile on --fused on" | tee "$out/bench_fused.txt"
+  timeout 290 bash -c "$(declare -f bt); bt --worlds 8192 --ks 1 8 16 --compile on" | tee "$out/bench_8192.txt"
+  ;;
+D2)
+  # Issue 18: the ant's human-reward curve with the aligned layout and one-arm matmul, compiled (200 iterations,
+  # TF32) beside the curves before it (ant_after-compiled.json, ant_after-tf32.json), then the fused rollout's
+  # and the bank's CUDA tests (~6 min)
+  mkdir -p runs experiments/results/before_after
+  ba ant after-aligned 200 5 "${R_STOP:-230}" --compile
+  fused_tests
+  ;;
 Y)
   # Issue 18: fused_rollout (the batched bank's rollout inside the env step's graphs, 2026-12-21): its CUDA tests,
   # then the whole loop with and without it, one arm and ORSO single / split K = 8 (~5 min)

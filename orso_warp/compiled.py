@@ -28,9 +28,11 @@ F = TypeVar("F", bound=Callable)
 class CompiledWithFallback:
     """``fn`` through ``torch.compile(fullgraph=True, dynamic=False)``; eager ``fn`` if that ever fails."""
 
-    def __init__(self, fn: Callable, name: str):
+    def __init__(self, fn: Callable, name: str, mode: str = "default"):
         self.fn, self.name = fn, name
-        self._compiled = torch.compile(fn, fullgraph=True, dynamic=False)
+        # (max-autotune without Inductor's own CUDA graphs: the bank captures its own around these calls)
+        self._compiled = torch.compile(fn, fullgraph=True, dynamic=False,
+                                       mode="max-autotune-no-cudagraphs" if mode == "max-autotune" else None)
         self.error: str | None = None
         """Why compilation failed (then every call runs ``fn`` eagerly)."""
 
@@ -54,9 +56,10 @@ def _is_compile_error(e: BaseException) -> bool:
     return isinstance(e, TorchDynamoException) or type(e).__module__.startswith(("torch._dynamo", "torch._inductor"))
 
 
-def compiled(fn: F, name: str, enabled: bool) -> F:
-    """``fn`` compiled (see the module docstring) when ``enabled``, else ``fn`` itself."""
-    return CompiledWithFallback(fn, name) if enabled else fn  # type: ignore[return-value]
+def compiled(fn: F, name: str, enabled: bool, mode: str = "default") -> F:
+    """``fn`` compiled (see the module docstring; ``mode`` "default" or "max-autotune") when ``enabled``,
+    else ``fn`` itself."""
+    return CompiledWithFallback(fn, name, mode) if enabled else fn  # type: ignore[return-value]
 
 
 __all__ = ["CompiledWithFallback", "compiled"]

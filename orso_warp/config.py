@@ -165,6 +165,9 @@ class OrsoConfig:
     eager (logged) where compilation fails; costs a compilation at start-up. Batched bank only. Its CUDA
     tests pass and its ant learning curve follows the eager one (docs/benchmarks.md, 2026-12-21); off by
     default while one seed of one task is the evidence for its curve."""
+    learner_compile_mode: Literal["default", "max-autotune"] = "default"
+    """With ``learner_compile``: "max-autotune" lets Inductor time its own Triton matmul kernels against
+    cuBLAS for each shape and fuse the activations into them (a longer compilation at start-up)."""
     fused_rollout: bool = False
     """Capture the batched bank's rollout work into the env step's CUDA graphs (``collector.py``): a rollout
     step is three graph launches instead of five plus ~20 kernels from Python. The same computation in the
@@ -227,6 +230,8 @@ class OrsoConfig:
             bad(f"learner_precision must be 'fp32' or 'tf32', got {self.learner_precision!r}")
         if self.learner_compile and self.bank != "batched":
             bad("learner_compile compiles the batched bank's functions: it needs bank='batched'")
+        if self.learner_compile_mode not in ("default", "max-autotune"):
+            bad(f"learner_compile_mode must be 'default' or 'max-autotune', got {self.learner_compile_mode!r}")
         if self.fused_rollout and self.bank != "batched":
             bad("fused_rollout fuses the batched bank's rollout into the env step: it needs bank='batched'")
         if self.ppo.num_steps_per_env < 1 or self.ppo.num_mini_batches < 1:

@@ -165,7 +165,7 @@ class Orso:
             # single mode: one arm holds the batch at a time, so the bank's blocks need no padding
             return BatchedArmBank(self.K, obs, self.env.num_actions, cfg.ppo, self.device,
                                   precision=cfg.learner_precision, max_active_arms=self.slots_blocks,
-                                  compile=cfg.learner_compile)
+                                  compile=cfg.learner_compile, compile_mode=cfg.learner_compile_mode)
         return StockArmBank(self.K, obs, self.env.num_actions, cfg.ppo, self.device, precision=cfg.learner_precision)
 
     def _make_selector(self) -> Selector:

@@ -227,6 +227,12 @@ class StackedActorCritic:
                 out[f"{net}.{name}"] = piece
         return out
 
+    def pad_input(self, net: str, x: torch.Tensor) -> torch.Tensor:
+        """Observations (..., D) with the zero columns of ``net``'s stored input width appended (the update
+        pads its minibatches once this way instead of in each minibatch's ``mlp``)."""
+        pad = _round_up(x.shape[-1], DIM_PAD) - x.shape[-1]
+        return torch.nn.functional.pad(x, (0, pad)) if pad else x
+
     def mlp(self, net: str, P: dict[str, torch.Tensor], x: torch.Tensor) -> torch.Tensor:
         """(blocks, rows, in) -> (blocks, rows, out) through ``net``'s MLP with per-block weights; with one
         weight set for every block (``P``'s pieces of leading size 1), one matmul over all rows."""

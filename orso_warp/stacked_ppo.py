@@ -29,14 +29,14 @@ class StackedPPO:
     """Optimizer state of K arms (Adam moments, step counts, learning rates) and the stacked update."""
 
     def __init__(self, models: StackedActorCritic, storage: SlotRolloutStorage, cfg: PPOConfig,
-                 compile: bool = False):
+                 compile: bool = False, compile_mode: str = "default"):
         if cfg.schedule not in ("adaptive", "fixed"):
             raise ValueError(f"Unknown schedule {cfg.schedule!r}")
         self.models, self.storage, self.cfg = models, storage, cfg
         # One minibatch is ~250 small kernels (the losses, the KL, Adam, and their backward): at ~5 us each
         # that, not the matmuls, is the update's cost on a GPU. torch.compile fuses them (compiled.py).
-        self._minibatch_loss = compiled(self.minibatch_loss, "StackedPPO.minibatch_loss", compile)
-        self._optimizer_step = compiled(self.optimizer_step, "StackedPPO.optimizer_step", compile)
+        self._minibatch_loss = compiled(self.minibatch_loss, "StackedPPO.minibatch_loss", compile, compile_mode)
+        self._optimizer_step = compiled(self.optimizer_step, "StackedPPO.optimizer_step", compile, compile_mode)
         K, P, dev = models.num_arms, models.num_params, models.device
         self.exp_avg = torch.zeros(K, P, device=dev)
         self.exp_avg_sq = torch.zeros(K, P, device=dev)
@@ -95,10 +95,12 @@ class StackedPPO:
             idx, mb_mask = st.minibatch_index(self._perm)
             arms = arm.repeat(nm)
             mb_xa = m.normalize("actor", st.obs["actor"].view(L, -1)[idx].flatten(0, 1), arms).view(*idx.shape, -1)
+            mb_xa = m.pad_input("actor", mb_xa)
             if m.shared_obs and not cfg.obs_normalization:
                 mb_xc = mb_xa
             else:
                 mb_xc = m.normalize("critic", st.obs["critic"].view(L, -1)[idx].flatten(0, 1), arms).view(*idx.shape, -1)
+                mb_xc = m.pad_input("critic", mb_xc)
             mb_act, mb_mu = st.actions.view(L, -1)[idx], st.mu.view(L, -1)[idx]
             mb_v, mb_ret = st.values.view(L)[idx], st.returns.view(L)[idx]
             mb_adv, mb_logp = st.advantages.view(L)[idx], st.logp.view(L)[idx]
