@@ -4,16 +4,18 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
 # P-X were written on 2026-12-20/21 for sessions that got no machine (every start refused, each refusal ~1.5-3 min
 # of device time: try a pool once its stated wait is over, not more often). device_bundle.sh packs two parts: the
 # first call stashes .dev1, the second carries .dev2 and the work. W ran on 2026-12-21 (and V in part), then Z, Y's
-# timing, P (TESTS_ONLY=1) and R in a second session that day. Still to run: P's whole-loop timing of split K = 1,
-# 8, 16 compiled at N = 10 (~5 min, issue 18), V's split half (ant's live split run for the replay check, ~5 min),
-# N (humanoid curves, a group of 4 candidates a call: commit the JSON after each). The others are pieces: S, T, U, X
+# timing, P (TESTS_ONLY=1) and R in a second session that day; A2, B2, C2 (printed nothing; now part of E2) and
+# D2 in a third.
+# Still to run: E2, F2, G2 (issue 18, after the aligned layout: autotune / fused timings and 8192 worlds, more
+# curve seeds, the CUDA tests), V's split half (ant's live split run for the replay check, ~5 min), N (humanoid
+# curves, a group of 4 candidates a call: commit the JSON after each). The others are pieces: S, T, U, X
 # (humanoid / Allegro combinations), Q (Allegro bench_sim + part M's A/B), Y (the fused rollout's CUDA tests and
 # whole-loop timing), Z (Allegro's bench_sim, then part M's A/B beside the CUDA tests of P and Y).
 set -u
@@ -103,6 +105,15 @@ compiled_tests() {  # box_s: issue 18's CUDA tests of the compiled learner, with
 fused_tests() {  # issue 18's CUDA tests of fused_rollout (captured, and learning as the unfused graphs)
   timeout 150 python -m pytest -q -s tests/test_fused_rollout.py -k cuda -p no:logging --tb=short 2>&1 \
     | grep -v "Warning\|DEBUG" | tail -40 | tee "$out/tests_fused.txt"
+}
+bt() {  # bench_train.py's whole loop, N = 10 as a humanoid training runs, its rows only (line by line: a time box
+  # that ends the job keeps the rows printed so far; part C2 lost all of its on 2026-12-21 to buffered greps)
+  python experiments/bench_train.py --no-stock --steps 2 --warmup 1 --iters-per-step 0 "$@" \
+    2>&1 | grep --line-buffered "|\|device\|all cases\|Error"
+}
+prof() {  # profile_iteration.py's CUDA-event timeline of the compiled humanoid learner, its rows only
+  python experiments/profile_iteration.py --task humanoid --bank batched --precision tf32 --compile \
+    --timeline-only "$@" 2>&1 | grep --line-buffered "|\|humanoid\|the env\|fell back\|update alone\|Error"
 }
 # Isaac Lab's rsl-rl AllegroHand settings (its allegro_hand agents/rsl_rl_ppo_cfg.py), as PPOConfig overrides
 ISAACLAB_ALLEGRO="{'entropy_coef': 0.005, 'learning_rate': 5e-4, 'desired_kl': 0.016, 'num_steps_per_env': 16, 'hidden_dims': (1024, 512, 256, 128)}"
@@ -305,8 +316,6 @@ A2)
   # Issue 18 (2026-12-21, third session): where the one learner's and split K = 8's iterations go, compiled, at
   # N = 1 and N = 10, each beside the env alone under uniform, N(0, 1) and the loop's own actions (replayed from
   # the same start state, env_reference.py), and the update's kernels (~6 min)
-  prof() { python experiments/profile_iteration.py --task humanoid --bank batched --precision tf32 --compile \
-    --timeline-only "$@" 2>&1 | grep "|\|humanoid\|the env\|fell back\|update alone\|Error"; }
   timeout 170 bash -c "$(declare -f prof); prof --baseline human --update-kernels" | tee "$out/profile_one.txt"
   timeout 130 bash -c "$(declare -f prof); prof --baseline human --iters-per-step 10 --iters 2" | tee "$out/profile_one_n10.txt"
   timeout 170 bash -c "$(declare -f prof); prof --mode split --k 8 --iters-per-step 5 --iters 2 --update-kernels" \
@@ -316,24 +325,37 @@ B2)
   # Issue 18 (2026-12-21, third session), after the aligned parameter layout and the one-arm matmul: the one
   # learner's profile with the update's kernels, the whole loop at 4096 worlds compiled (K = 1, 8, 16, single and
   # split, N = 10 as a humanoid training runs) and the eager one learner, then the bank's CUDA tests (~9 min)
-  prof() { python experiments/profile_iteration.py --task humanoid --bank batched --precision tf32 --compile \
-    --timeline-only "$@" 2>&1 | grep "|\|humanoid\|the env\|fell back\|update alone\|Error"; }
   timeout 120 bash -c "$(declare -f prof); prof --baseline human --update-kernels" | tee "$out/profile_one.txt"
-  bt() { python experiments/bench_train.py --worlds 4096 --no-stock --steps 2 --warmup 1 --iters-per-step 0 "$@" \
-    2>&1 | grep -v "Warning\|DEBUG" | grep "|\|device\|all cases\|Error"; }
-  timeout 300 bash -c "$(declare -f bt); bt --ks 1 8 16 --compile on" | tee "$out/bench_4096.txt"
-  timeout 60 bash -c "$(declare -f bt); bt --ks 1 --modes single" | tee "$out/bench_4096_eager.txt"
+  timeout 300 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 8 16 --compile on" | tee "$out/bench_4096.txt"
+  timeout 60 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --modes single" | tee "$out/bench_4096_eager.txt"
   timeout 90 python -m pytest -q tests/test_batched_bank.py -k cuda -p no:logging --tb=short 2>&1 \
     | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
   ;;
-C2)
-  # Issue 18 (after B2): max-autotune and the fused rollout on the compiled one learner at 4096 worlds, then the
-  # compiled whole loop at 8192 worlds (K = 1, 8, 16, single and split, N = 10) (~9 min)
-  bt() { python experiments/bench_train.py --no-stock --steps 2 --warmup 1 --iters-per-step 0 "$@" \
-    2>&1 | grep -v "Warning\|DEBUG" | grep "|\|device\|all cases\|Error"; }
-  timeout 170 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --compile on autotune" | tee "$out/bench_autotune.txt"
-  timeout 60 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --compile on --fused on" | tee "$out/bench_fused.txt"
-  timeout 290 bash -c "$(declare -f bt); bt --worlds 8192 --ks 1 8 16 --compile on" | tee "$out/bench_8192.txt"
+E2)
+  # Issue 18, for the next session (part C2 of 2026-12-21 was this and printed nothing: its greps buffered the rows
+  # and each time box cut its job; bt greps line by line now): max-autotune and the fused rollout on the compiled one learner,
+  # then the compiled whole loop at 8192 worlds for the cases not yet timed there (single K = 8, 16, split K = 16)
+  timeout 240 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --compile on autotune" | tee "$out/bench_autotune.txt"
+  timeout 90 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --compile on --fused on" | tee "$out/bench_fused.txt"
+  timeout 240 bash -c "$(declare -f bt); bt --worlds 8192 --ks 8 16 --compile on" | tee "$out/bench_8192.txt"
+  ;;
+F2)
+  # Issue 18, for the next session: two more seeds of the ant's compiled and eager TF32 curves, four trainings
+  # sharing the card (curves, not timings; ~7 min): whether learner_compile can be the default on CUDA
+  mkdir -p runs experiments/results/before_after
+  for seed in 1 2; do
+    ba ant compiled-s$seed 200 5 "${R_STOP:-330}" --compile --seed $seed &
+    ba ant tf32-s$seed 200 5 "${R_STOP:-330}" --seed $seed &
+  done
+  wait
+  ;;
+G2)
+  # Issue 18, for the next session: the fused rollout's CUDA tests with three nudged twins (one failed on
+  # 2026-12-21 against one twin), the compiled learner's and the bank's CUDA tests (~6 min)
+  fused_tests
+  compiled_tests 150
+  timeout 120 python -m pytest -q tests/test_batched_bank.py -k "cuda and not compiled" -p no:logging --tb=short \
+    2>&1 | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
   ;;
 D2)
   # Issue 18: the ant's human-reward curve with the aligned layout and one-arm matmul, compiled (200 iterations,

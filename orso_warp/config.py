@@ -161,10 +161,11 @@ class OrsoConfig:
     docs/benchmarks.md has the speed of each and the ant's learning curve with each."""
     learner_compile: bool = False
     """torch.compile the batched bank's policy step, PPO minibatch loss and optimizer step (``compiled.py``):
-    their hundreds of small kernels fused into a few (7-9% faster whole loops on an H200). Falls back to
-    eager (logged) where compilation fails; costs a compilation at start-up. Batched bank only. Its CUDA
-    tests pass and its ant learning curve follows the eager one (docs/benchmarks.md, 2026-12-21); off by
-    default while one seed of one task is the evidence for its curve."""
+    their hundreds of small kernels fused into a few (the one-learner humanoid loop: 0.82 of the env loop
+    alone against 0.74 eager, H200, 2026-12-21). Falls back to eager (logged) where compilation fails; costs
+    a compilation at start-up. Batched bank only. Its CUDA tests pass and its ant learning curves follow the
+    eager ones within the spread of one seed's runs (docs/benchmarks.md); off by default while one seed of
+    one task is the evidence for its curve."""
     learner_compile_mode: Literal["default", "max-autotune"] = "default"
     """With ``learner_compile``: "max-autotune" lets Inductor time its own Triton matmul kernels against
     cuBLAS for each shape and fuse the activations into them (a longer compilation at start-up)."""

@@ -91,21 +91,26 @@ def nudge_one_ulp(params: torch.Tensor, seed: int = 0) -> None:
 
 
 def assert_within_rounding_drift(ref: dict[str, list[float]], other: dict[str, list[float]],
-                                 twin: dict[str, list[float]], factor: float = 10.0) -> dict[str, float]:
+                                 twin: dict[str, list[float]] | list[dict[str, list[float]]],
+                                 factor: float = 10.0) -> dict[str, float]:
     """Each field of ``other`` (a name -> its numbers) is as close to ``ref`` as ``factor`` times the drift of
-    ``twin`` (the reference run from one-ulp-nudged weights, ``nudge_one_ulp``), plus 1e-6 of the field's
-    scale for fields that rounding leaves alone. A wrong loss, gradient or slot layout moves results by
-    their own size, far past rounding's drift. Returns each field's share of its bound (at most 1)."""
+    ``twin`` (the reference run from one-ulp-nudged weights, ``nudge_one_ulp``; with several twins, nudged by
+    different draws, the largest drift), plus 1e-6 of the field's scale for fields that rounding leaves alone.
+    A wrong loss, gradient or slot layout moves results by their own size, far past rounding's drift.
+    Several twins matter for the fields that jump rather than drift (a step's utility: which episodes ended,
+    where one world's pole crossing its limit a step earlier moves the mean): one twin may happen to cross
+    no such edge. Returns each field's share of its bound (at most 1)."""
+    twins = twin if isinstance(twin, list) else [twin]
     ratios = {}
     for name in ref:
-        r_t, o_t, w_t = (torch.as_tensor(x[name], dtype=torch.float64).flatten() for x in (ref, other, twin))
-        assert r_t.shape == o_t.shape == w_t.shape, name
+        r_t, o_t, *w_ts = (torch.as_tensor(x[name], dtype=torch.float64).flatten() for x in (ref, other, *twins))
+        assert all(r_t.shape == t.shape for t in (o_t, *w_ts)), name
         missing = r_t.isnan()  # (NaN: nothing to report there, e.g. an arm without slots; the same in every run)
-        assert torch.equal(missing, o_t.isnan()) and torch.equal(missing, w_t.isnan()), f"{name}: NaN in one run only"
-        r_t, o_t, w_t = r_t[~missing], o_t[~missing], w_t[~missing]
+        assert all(torch.equal(missing, t.isnan()) for t in (o_t, *w_ts)), f"{name}: NaN in one run only"
+        r_t, o_t, w_ts = r_t[~missing], o_t[~missing], [t[~missing] for t in w_ts]
         if r_t.numel() == 0:
             continue
-        d_other, d_twin = (o_t - r_t).abs().max().item(), (w_t - r_t).abs().max().item()
+        d_other, d_twin = (o_t - r_t).abs().max().item(), max((w_t - r_t).abs().max().item() for w_t in w_ts)
         bound = factor * d_twin + 1e-6 * (1.0 + r_t.abs().max().item())
         ratios[name] = d_other / bound
         assert d_other <= bound, (f"{name}: {d_other:.3g} from the reference, beyond {factor} x the drift of "

@@ -21,6 +21,7 @@ from tensordict import TensorDict
 from orso_warp.arms import PPOConfig, StockArmBank
 from orso_warp.batched_bank import BatchedArmBank
 from orso_warp.slot_storage import SlotRolloutStorage
+from orso_warp.stacked_models import ALIGN, DIM_PAD, stored_shape
 
 N, D, A = 64, 5, 3
 RTOL, ATOL = 1e-5, 1e-6
@@ -325,6 +326,32 @@ def test_sampling_path_smoke():
     for name, t in before["actor_state_dict"].items():
         assert torch.equal(after["actor_state_dict"][name], t)
     assert after["optimizer_state_dict"]["state"] == {}
+
+
+@pytest.mark.parametrize("one_arm", [False, True])
+def test_stored_layout_is_aligned_and_its_padding_never_learns(one_arm):
+    """The aligned, padded parameter layout (stacked_models.py): every piece and every arm's row starts on
+    ALIGN floats and Linear sizes are rounded up to DIM_PAD (5 observations -> 8, 3 actions -> 8); after
+    updates with the bank's own sampling, by blocks (three arms) or by one matmul over all rows (one arm
+    at a time), the padding of the weights and of Adam's moments is still exactly zero while the real
+    parameters learned, and ``real_mask`` covers exactly the rsl-rl models' parameters."""
+    _, batched = _banks(3, _cfg(), max_active_arms=1 if one_arm else None)
+    m = batched.models
+    assert m.num_params % ALIGN == 0 and all(off % ALIGN == 0 for *_, off, _ in m.layout)
+    assert all(n % DIM_PAD == 0 for _, name, shape, *_ in m.layout if name.startswith("mlp.")
+               for n in stored_shape(name, shape))
+    actor, critic = m.export_models(0)
+    assert int(m.real_mask.sum()) == sum(p.numel() for p in (*actor.parameters(), *critic.parameters()))
+    pad = ~m.real_mask
+    assert pad.any()
+    allocations = ([_slices((0, N), None, None), _slices(None, None, (0, N))] if one_arm
+                   else [_slices((0, 30), None, (30, 64))] * 2)
+    _own_sampling_run(batched, allocations, seed=5)
+    for t in (m.flat.detach(), batched.ppo.exp_avg, batched.ppo.exp_avg_sq):
+        assert torch.count_nonzero(t[:, pad]) == 0
+    trained = [0, 2]
+    assert (batched.ppo.exp_avg[trained][:, m.real_mask] != 0).any(dim=1).all()
+    assert torch.count_nonzero(batched.ppo.exp_avg[1]) == 0  # arm 1 never held slots
 
 
 cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")

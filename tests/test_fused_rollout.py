@@ -24,14 +24,15 @@ from orso_warp.arms import PPOConfig
 from orso_warp.orso import Orso, OrsoConfig
 
 
-def _run(tmp_path: Path, fused: bool, mode: str, device: str, nudged: bool = False) -> Orso:
+def _run(tmp_path: Path, fused: bool, mode: str, device: str, nudged: int | None = None) -> Orso:
+    """One cartpole run; ``nudged``: the seed of a one-ulp nudge of the initial weights (None: none)."""
     cfg = OrsoConfig(task="cartpole", candidates=None, mode=mode, num_envs=64, n_iters=4, budget=2.0,
                      iters_per_step=2, device=device, run_dir=str(tmp_path / f"{mode}_{fused}_{nudged}"), progress=False,
                      record_episodes=0, eval_episodes=0, validation_envs=8, validation_steps=10,
                      fused_rollout=fused, ppo=PPOConfig(num_steps_per_env=12))
     orso = Orso(cfg)
-    if nudged:
-        nudge_one_ulp(orso.bank.models.flat)
+    if nudged is not None:
+        nudge_one_ulp(orso.bank.models.flat, seed=nudged)
     orso.run()
     return orso
 
@@ -66,12 +67,12 @@ def _learned_fields(orso: Orso) -> dict[str, list[float]]:
     return fields
 
 
-def _assert_learns_within_rounding_drift(unfused: Orso, fused: Orso, twin: Orso) -> None:
-    """The CUDA comparison: the same allocations, every other learned number within the drift of ``twin``
-    (the unfused run from one-ulp-nudged weights)."""
-    for a, b in ((unfused, fused), (unfused, twin)):
-        assert [r["allocation"] for r in a.history] == [r["allocation"] for r in b.history]
-    assert_within_rounding_drift(_learned_fields(unfused), _learned_fields(fused), _learned_fields(twin))
+def _assert_learns_within_rounding_drift(unfused: Orso, fused: Orso, twins: list[Orso]) -> None:
+    """The CUDA comparison: the same allocations, every other learned number within the drift of the ``twins``
+    (unfused runs from one-ulp-nudged weights, each nudged by its own draw)."""
+    for b in (fused, *twins):
+        assert [r["allocation"] for r in unfused.history] == [r["allocation"] for r in b.history]
+    assert_within_rounding_drift(_learned_fields(unfused), _learned_fields(fused), [_learned_fields(t) for t in twins])
 
 
 @pytest.mark.parametrize("mode", ["split", "single"])
@@ -80,16 +81,18 @@ def test_fused_rollout_learns_as_the_unfused_one_cpu(tmp_path, mode):
     assert fused.collector.fused and fused.env._policy_step_graphs  # the fused path really ran
     assert not unfused.env._policy_step_graphs
     _assert_same_learning(unfused, fused)
-    twin = _run(tmp_path, False, mode, "cpu", nudged=True)
+    twin = _run(tmp_path, False, mode, "cpu", nudged=0)
     assert _learned_fields(twin) != _learned_fields(unfused)  # the nudge reached the learning
-    _assert_learns_within_rounding_drift(unfused, fused, twin)  # the CUDA test's comparison, on runs that pass it
+    _assert_learns_within_rounding_drift(unfused, fused, [twin])  # the CUDA test's comparison, on runs that pass it
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 @pytest.mark.parametrize("mode", ["split", "single"])
 def test_fused_rollout_graphs_learn_as_the_unfused_graphs_cuda(tmp_path, mode):
     unfused, fused = _run(tmp_path, False, mode, "cuda"), _run(tmp_path, True, mode, "cuda")
-    twin = _run(tmp_path, False, mode, "cuda", nudged=True)
+    # three twins: on an H200 (2026-12-21, the aligned layout) one twin's step-2 utility matched the reference
+    # exactly while the fused run's was 0.0135 off, an episode ending a step apart (conftest.py)
+    twins = [_run(tmp_path, False, mode, "cuda", nudged=seed) for seed in range(3)]
     assert fused.env._policy_step_graphs and fused.env.step_capture_errors() == {}
     assert all(call.captured for call, _ in fused.env._policy_step_graphs.values())
-    _assert_learns_within_rounding_drift(unfused, fused, twin)
+    _assert_learns_within_rounding_drift(unfused, fused, twins)
