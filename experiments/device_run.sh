@@ -351,11 +351,11 @@ F2)
   ;;
 G2)
   # Issue 18, for the next session: the fused rollout's CUDA tests with three nudged twins (one failed on
-  # 2026-12-21 against one twin), the compiled learner's and the bank's CUDA tests (~6 min)
+  # 2026-12-21 against one twin), the compiled learner's, the bank's and the host copy's CUDA tests (~6 min)
   fused_tests
   compiled_tests 150
-  timeout 120 python -m pytest -q tests/test_batched_bank.py -k "cuda and not compiled" -p no:logging --tb=short \
-    2>&1 | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
+  timeout 120 python -m pytest -q tests/test_batched_bank.py tests/test_host_copy.py -k "cuda and not compiled" \
+    -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
   ;;
 D2)
   # Issue 18: the ant's human-reward curve with the aligned layout and one-arm matmul, compiled (200 iterations,

@@ -85,7 +85,8 @@ def main() -> None:
                if args.fused else
                ((run.bank, "act", "act"), (run.env, "step", "env.step"),
                 (run.bank, "process_env_step", "process_env_step"), (run.bank, "compute_returns", "compute_returns")))
-    targets = (*rollout, (run.bank, "update", "update"), (run.collector, "host_stats", "host_stats"))
+    # (the loop starts the update and the host copies of its numbers, reading them after the next rollout's launch)
+    targets = (*rollout, (run.bank, "start_update", "update"), (run.collector, "start_host_stats", "host_stats"))
     originals = [(obj, name, getattr(obj, name)) for obj, name, _ in targets]
     for obj, name, label in targets:
         timeline.wrap(obj, name, label)

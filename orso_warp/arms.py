@@ -64,6 +64,16 @@ class ArmBank(ABC):
         std in the update's last minibatch (``policy_std``, rsl-rl's Model/mean_policy_std: a collapsing
         exploration noise shows there)."""
 
+    def start_update(self) -> None:
+        """``update`` with its numbers left on the device for ``update_stats`` to read: the loop launches
+        the next rollout in between (``host_copy.py``). Here (the stock learners) the update reads them at
+        once; the batched bank overrides both."""
+        self._pending_stats = self.update()
+
+    def update_stats(self) -> dict[int, dict[str, float]]:
+        """What the ``update`` of the last ``start_update`` returns."""
+        return self._pending_stats
+
     @abstractmethod
     def act_inference(self, obs: TensorDict, arm: int) -> torch.Tensor:
         """Deterministic actions of arm ``arm`` for all rows of ``obs``."""

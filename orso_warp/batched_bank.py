@@ -24,6 +24,7 @@ from orso_warp import distributed
 from orso_warp.arms import ArmBank, PPOConfig, matmul_precision
 from orso_warp.compiled import compiled
 from orso_warp.cuda_graphs import GraphedCall
+from orso_warp.host_copy import HostCopy
 from orso_warp.slot_storage import SlotRolloutStorage
 from orso_warp.stacked_models import StackedActorCritic, log_prob
 from orso_warp.stacked_ppo import StackedPPO
@@ -60,6 +61,7 @@ class BatchedArmBank(ArmBank):
         self._policy_sample = compiled(self.policy_sample, "BatchedArmBank.policy_sample", compile, compile_mode)
         self.slices: list[slice | None] = [None] * num_arms
         self._host_step = 0
+        self._stats, self._stats_arms = HostCopy(), []
 
         # Static inputs and outputs of the graphed functions
         D = self.models.obs_dim
@@ -288,17 +290,25 @@ class BatchedArmBank(ArmBank):
 
     # -- update ----------------------------------------------------------------------------------------
     def update(self) -> dict[int, dict[str, float]]:
+        self.start_update()
+        return self.update_stats()
+
+    def start_update(self) -> None:
         if self._host_step != self.num_steps:
             raise RuntimeError(f"update() after {self._host_step} of {self.num_steps} rollout steps")
         self._g_update()
         self._host_step = 0
-        # The only host synchronisation of an iteration: mean losses, learning rate and (rsl-rl's
-        # Model/mean_policy_std) the mean action std of the last minibatch, per arm, in one transfer
+        # What the host reads of an update: mean losses, learning rate and (rsl-rl's Model/mean_policy_std) the
+        # mean action std of the last minibatch, per arm, in one transfer (read by update_stats)
         n_updates = self.cfg.num_learning_epochs * self.cfg.num_mini_batches
         std = self.ppo.last_std.mean(1, keepdim=True).double()
-        host = torch.cat([self.ppo.loss_sums / n_updates, self.ppo.learning_rate[:, None], std], 1).cpu()
+        self._stats.start(torch.cat([self.ppo.loss_sums / n_updates, self.ppo.learning_rate[:, None], std], 1))
+        self._stats_arms = self.active_arms()
+
+    def update_stats(self) -> dict[int, dict[str, float]]:
+        host = self._stats.get()
         return {k: {"value": float(host[k, 0]), "surrogate": float(host[k, 1]), "entropy": float(host[k, 2]),
-                    "learning_rate": float(host[k, 3]), "policy_std": float(host[k, 4])} for k in self.active_arms()}
+                    "learning_rate": float(host[k, 3]), "policy_std": float(host[k, 4])} for k in self._stats_arms}
 
     @torch.no_grad()
     def act_inference(self, obs: TensorDict, arm: int) -> torch.Tensor:

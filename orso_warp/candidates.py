@@ -25,6 +25,7 @@ import torch
 
 from orso_warp import sandbox
 from orso_warp.cuda_graphs import is_capture_failure
+from orso_warp.host_copy import HostCopy
 from orso_warp.task import RewardFn, Task
 
 log = logging.getLogger(__name__)
@@ -301,6 +302,9 @@ class GuardedReward:
         """Calls since the last ``pop_component_means`` (on the device: replays count too)."""
         if self.names is not None:
             self.sums = torch.zeros(1 + len(self.names), device=self.device)
+        self._read = HostCopy()
+        self._snapshot: list[float] | None = None
+        """[call count, non-finite flag, sums...] copied by ``start_read``, until ``pop_component_means``."""
 
     def __call__(
         self, state: dict[str, torch.Tensor], unstable: torch.Tensor | None = None
@@ -340,21 +344,45 @@ class GuardedReward:
         self.last_components = dict(zip(self.names, clean[1:].unbind(0)))
         return clean[0], self.last_components
 
+    def start_read(self) -> None:
+        """Start the host copy that ``failure`` and ``pop_component_means`` read next (call count, non-finite
+        flag, component sums as of now), and zero the sums after it: the loop reads them after launching the
+        next rollout (``host_copy.py``)."""
+        self._snapshot = None  # (a copy never read is replaced)
+        parts = [self.call_count.view(1), self.nonfinite.view(1).float()]
+        self._read.start(torch.cat(parts if self.sums is None else [*parts, self.sums]))
+        self.call_count.zero_()
+        if self.sums is not None:
+            self.sums.zero_()
+
+    def _take_read(self) -> None:
+        if self._read.pending:
+            self._snapshot = self._read.get().tolist()
+
     def failure(self) -> str | None:
-        """Why this reward must be quarantined, or None. Syncs once."""
+        """Why this reward must be quarantined, or None. Syncs once (or reads ``start_read``'s copy)."""
         if self.error is not None:
             return self.error
-        if bool(self.nonfinite):
+        self._take_read()
+        if bool(self._snapshot[1]) if self._snapshot is not None else bool(self.nonfinite):
             return "returned NaN or Inf"
         return None
 
     def pop_component_means(self) -> dict[str, float]:
-        """Mean of the total reward and of each component since the last call; one transfer. Zeroes the sums."""
-        if self.sums is None or self.names is None:
+        """Mean of the total reward and of each component since the last call (or up to ``start_read``);
+        one transfer. Zeroes the sums."""
+        self._take_read()
+        if self._snapshot is not None:
+            count, _, *vals = self._snapshot
+            self._snapshot = None
+        elif self.sums is None:
             return {}
-        count, *vals = torch.cat([self.call_count.view(1), self.sums]).tolist()
-        self.call_count.zero_()
-        self.sums.zero_()
+        else:
+            count, *vals = torch.cat([self.call_count.view(1), self.sums]).tolist()
+            self.call_count.zero_()
+            self.sums.zero_()
+        if self.names is None or not vals:
+            return {}
         return {} if count == 0 else {k: v / count for k, v in zip(["reward", *self.names], vals)}
 
 

@@ -5,8 +5,9 @@ inference mode, then compute_returns. Each step the env's per-world numbers are 
 sums with ``index_add_`` over ``slot_arm``: the episode metrics and lengths of the worlds whose
 episode ended, and, for a task whose metric is a per-step mean (``metric_reduction="mean"``), the
 per-step metric of every stable world-step. Worlds whose simulation diverged are counted per arm and
-excluded from every sum. The sums leave the device once per iteration (``host_stats``), summed over
-every rank's worlds under torchrun (so every rank sees the same numbers, ``distributed.py``).
+excluded from every sum. The sums leave the device once per iteration (``start_host_stats``, read by
+``host_stats`` after the next rollout is launched), summed over every rank's worlds under torchrun (so every
+rank sees the same numbers, ``distributed.py``).
 
 ``fused``: with the batched bank, each rollout step is ``OrsoEnv.step_fused``: the bank's policy step
 goes into the env's actions graph, and its storage writes and these sums into the after-physics graph,
@@ -27,6 +28,7 @@ from orso_warp import distributed
 from orso_warp.arms import ArmBank
 from orso_warp.batched_bank import BatchedArmBank
 from orso_warp.env import OrsoEnv, PolicyStep, StepConsumer
+from orso_warp.host_copy import HostCopy
 
 _FIELDS = ("metric_sum", "episodes", "length_sum", "step_metric_sum", "steps", "unstable")
 
@@ -67,6 +69,7 @@ class RolloutCollector:
         self._policy_step: PolicyStep | None = None
         self._consume: StepConsumer | None = None
         self._obs_out: TensorDict | None = None
+        self._host = HostCopy()
 
     def rollout(self, bank: ArmBank | BatchedArmBank, obs: TensorDict, slot_arm: torch.Tensor) -> TensorDict:
         """num_steps env steps of every arm with slots, then their returns; the next observations."""
@@ -115,10 +118,16 @@ class RolloutCollector:
             sums[4].index_add_(0, idx, stable)
         sums[5].index_add_(0, idx, unstable)
 
+    def start_host_stats(self) -> None:
+        """Start the copy of the iteration's per-arm sums (every rank's worlds) that ``host_stats`` reads: enqueued
+        before the next rollout zeroes them, read after it is launched (``host_copy.py``)."""
+        self._host.start(distributed.all_reduce_sum_(self._sums)[:, : self.num_arms].t())
+
     def host_stats(self) -> list[ArmIteration]:
         """The iteration's per-arm sums over every rank's worlds, on the host: one transfer."""
-        host = distributed.all_reduce_sum_(self._sums)[:, : self.num_arms].t().tolist()
-        return [ArmIteration(*row) for row in host]
+        if not self._host.pending:
+            self.start_host_stats()
+        return [ArmIteration(*row) for row in self._host.get().tolist()]
 
 
 __all__ = ["ArmIteration", "RolloutCollector"]

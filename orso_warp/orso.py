@@ -269,11 +269,14 @@ class Orso:
         unstable = dict.fromkeys(active, 0)
         losses: dict[int, dict[str, float]] = {}
         components: dict[int, dict[str, float]] = {}
-        for _ in range(cfg.steps_per_selection):
-            self.obs = self.collector.rollout(self.bank, self.obs, self.slots.slot_arm)
-            losses = self.bank.update()
+
+        def record_iteration() -> None:
+            """The host's bookkeeping of the last finished iteration: its numbers were copied by
+            ``finish_iteration``; read now, while the GPU runs the next rollout if there is one."""
+            nonlocal losses
+            losses = self.bank.update_stats()
             self.total_env_steps += self.iter_env_steps
-            its = self.collector.host_stats()  # one transfer per iteration
+            its = self.collector.host_stats()
             for k in active:
                 st, it, n_slots = stats[k], its[k], slices[k].stop - slices[k].start
                 st.env_steps += self.world_size * n_slots * cfg.ppo.num_steps_per_env
@@ -288,9 +291,27 @@ class Orso:
                     components[k]["episode_length"] = it.length_sum / it.episodes
                 components[k]["unstable_worlds"] = it.unstable
                 self.log.iteration(k, st.name, self.total_env_steps, value, losses.get(k, {}), components[k])
+
+        def finish_iteration() -> bool:
+            """The update after a rollout, the copies of the iteration's numbers started (one wait, for them),
+            the integrity check meanwhile; whether an arm was quarantined (its slots go back next step)."""
+            self.bank.start_update()
+            self.collector.start_host_stats()
+            for k in active:
+                self.arms.guards[k].start_read()
             check_integrity(self.arms.guards)  # torch's method tables: a patch is undone, its arm blamed
-            if self.arms.quarantine_failures(active):  # a failing reward's slots go back next step
+            return bool(self.arms.quarantine_failures(active))
+
+        # Pipelined so the GPU never waits on the host's bookkeeping: each iteration's numbers are read after
+        # the next rollout is launched (its ~100 ms of env steps run meanwhile); the same work, in the same
+        # order on the device, and the same decisions (a quarantine stops the step before the next rollout).
+        for i in range(cfg.steps_per_selection):
+            self.obs = self.collector.rollout(self.bank, self.obs, self.slots.slot_arm)
+            if i > 0:
+                record_iteration()  # of iteration i - 1
+            if finish_iteration():
                 break
+        record_iteration()
 
         utilities: dict[int, float] = {}
         for k in active:

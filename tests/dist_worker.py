@@ -35,16 +35,16 @@ def run_and_record(cfg: OrsoConfig | None, out: Path, resume: str | None = None)
     """Run to the end with the parameter check after every update; returns (and writes) this rank's record."""
     run = Orso.resume(resume) if resume else Orso(cfg)
     checks = {"count": 0, "max_diff": 0.0}
-    update = run.bank.update
+    update_stats = run.bank.update_stats  # the loop reads each update's numbers through it, once per update
 
-    def checked_update() -> dict:
-        losses = update()
+    def checked_update_stats() -> dict:
+        losses = update_stats()
         vecs = distributed.all_gather_object(arm_vector(run))
         checks["count"] += 1
         checks["max_diff"] = max([checks["max_diff"], *(float((v - vecs[0]).abs().max()) for v in vecs)])
         return losses
 
-    run.bank.update = checked_update
+    run.bank.update_stats = checked_update_stats
     summary = run.run()
     run.close()
     record = {"rank": distributed.rank(), "world_size": distributed.world_size(),

@@ -386,3 +386,39 @@ def test_cpu_presets_fill_defaults_only_and_say_what_they_are(capsys):
     assert {"task", "preset", "budget", "progress"} <= given
     learn = apply_preset(Train(task="cartpole", preset="cpu-learn", budget=5.0, progress=False), given)
     assert learn.budget == 5.0 and learn.n_iters == CPU_PRESETS["cpu-learn"]["n_iters"]
+
+
+def test_each_iterations_numbers_are_read_after_the_next_rollout_is_launched(tmp_path, monkeypatch):
+    """The loop reads an iteration's numbers (losses, metric sums, reward components) after launching the next
+    rollout, so the GPU runs it through the host's bookkeeping (host_copy.py): the order of the calls; and a
+    reward that fails in an iteration still ends the step before another rollout."""
+    run = Orso(small_cfg(tmp_path, "order", baseline="human", iters_per_step=3, eval_episodes=0))
+    events: list[str] = []
+    rollout, stats = run.collector.rollout, run.bank.update_stats
+
+    def logged_rollout(*args):
+        events.append("rollout")
+        return rollout(*args)
+
+    def logged_stats():
+        events.append("read")
+        return stats()
+
+    monkeypatch.setattr(run.collector, "rollout", logged_rollout)
+    monkeypatch.setattr(run.bank, "update_stats", logged_stats)
+    row = run.selection_step()
+    assert events == ["rollout", "rollout", "read", "rollout", "read", "read"]
+    assert len(run.arms.stats[0].curve) == 3 and row["env_steps"] == 3 * run.iter_env_steps
+    assert run.arms.stats[0].env_steps == row["env_steps"] and set(row["losses"]["0"]) >= {"value", "surrogate"}
+
+    def failing_rollout(*args):
+        out = logged_rollout(*args)
+        run.arms.guards[0].error = "planted failure"
+        return out
+
+    events.clear()
+    monkeypatch.setattr(run.collector, "rollout", failing_rollout)
+    run.selection_step()
+    assert events == ["rollout", "read"]  # quarantined after its first iteration: no second rollout
+    assert run.arms.stats[0].quarantined == "planted failure"
+    run.close()
