@@ -333,10 +333,11 @@ B2)
   ;;
 E2)
   # Issue 18, for the next session (part C2 of 2026-12-21 was this and printed nothing: its greps buffered the rows
-  # and each time box cut its job; bt greps line by line now): max-autotune and the fused rollout on the compiled one learner,
-  # then the compiled whole loop at 8192 worlds for the cases not yet timed there (single K = 8, 16, split K = 16)
-  timeout 240 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --compile on autotune" | tee "$out/bench_autotune.txt"
-  timeout 90 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --compile on --fused on" | tee "$out/bench_fused.txt"
+  # and each time box cut its job; bt greps line by line now): the compiled one learner with max-autotune and with
+  # the fused rollout, each and both (with the pipelined iteration), then the compiled whole loop at 8192 worlds for
+  # the cases not yet timed there (single K = 8, 16, split K = 16) (~9 min)
+  timeout 300 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --compile on autotune --fused off on" \
+    | tee "$out/bench_autotune_fused.txt"
   timeout 240 bash -c "$(declare -f bt); bt --worlds 8192 --ks 8 16 --compile on" | tee "$out/bench_8192.txt"
   ;;
 F2)

@@ -99,7 +99,8 @@ class ArmSet:
         return all(s.quarantined for s in self.stats)
 
     def quarantine_failures(self, active: list[int]) -> list[int]:
-        """Quarantine every active arm whose reward started failing (one host sync per arm); returns them."""
+        """Quarantine every active arm whose reward started failing (each guard's copy from ``start_read``, or
+        one host sync per arm); returns them."""
         newly = []
         # Under torchrun a reward failing on one rank's worlds quarantines its arm on every rank.
         failures = distributed.all_gather_object([self.guards[k].failure() for k in active])

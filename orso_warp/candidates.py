@@ -270,9 +270,9 @@ class GuardedReward:
     sync): a floating (n,) tensor on the device, the component names fixed at validation, each (n,).
     Any failure is caught (reward 0 from then on) and remembered as a one-line reason. Non-finite values
     are zeroed so PPO is not poisoned, and flagged on the device, except in diverged worlds (the env
-    passes their mask; their reward is zeroed too). ``failure()`` (one host sync, once per PPO
-    iteration) tells whether the arm must be quarantined. Component means are accumulated on the
-    device. Every per-call update is an in-place device op, so a call can be captured in the env's
+    passes their mask; their reward is zeroed too). ``failure()`` (once per PPO iteration: it reads the
+    copy ``start_read`` enqueued, or syncs once) tells whether the arm must be quarantined. Component
+    means are accumulated on the device. Every per-call update is an in-place device op, so a call can be captured in the env's
     CUDA graph and replayed.
     """
 

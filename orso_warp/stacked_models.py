@@ -9,8 +9,9 @@ learner), one row for all of them and one ``addmm`` over all rows.
 The stored layout is padded for the GPU's matmul kernels: each piece starts at a multiple of
 ``ALIGN`` floats (so does each arm's row), and a Linear layer is stored (in, out) with both sizes
 rounded up to a multiple of ``DIM_PAD`` (67 observations -> 72 rows, 21 actions -> 24 columns), the
-extra rows and columns zero. On an H100 an odd row length (136491 parameters for the humanoid, 67
-observations, 21 actions) left cuBLAS only its unaligned kernels, most of the update's time
+extra rows and columns zero. With an odd row length (136491 parameters for the humanoid), 67
+observations and 21 actions, cuBLAS could use only its unaligned kernels for many of the update's
+matmuls; aligned, the compiled humanoid update went from 16.7 to 12.4 ms on an H200
 (docs/benchmarks.md, 2026-12-21). The padding is never a parameter of the model: inputs are padded with
 zeros and outputs cut back, so its gradient is exactly zero and Adam leaves it at zero
 (``real_mask`` marks the parameters). The models are rsl-rl 6.x ``MLPModel`` actor and critic with
@@ -227,9 +228,10 @@ class StackedActorCritic:
                 out[f"{net}.{name}"] = piece
         return out
 
-    def pad_input(self, net: str, x: torch.Tensor) -> torch.Tensor:
-        """Observations (..., D) with the zero columns of ``net``'s stored input width appended (the update
-        pads its minibatches once this way instead of in each minibatch's ``mlp``)."""
+    @staticmethod
+    def pad_input(x: torch.Tensor) -> torch.Tensor:
+        """Observations (..., D) with the zero columns of the stored input width appended (the update pads
+        its minibatches once this way instead of in each minibatch's ``mlp``)."""
         pad = _round_up(x.shape[-1], DIM_PAD) - x.shape[-1]
         return torch.nn.functional.pad(x, (0, pad)) if pad else x
 

@@ -95,12 +95,12 @@ class StackedPPO:
             idx, mb_mask = st.minibatch_index(self._perm)
             arms = arm.repeat(nm)
             mb_xa = m.normalize("actor", st.obs["actor"].view(L, -1)[idx].flatten(0, 1), arms).view(*idx.shape, -1)
-            mb_xa = m.pad_input("actor", mb_xa)
+            mb_xa = m.pad_input(mb_xa)
             if m.shared_obs and not cfg.obs_normalization:
                 mb_xc = mb_xa
             else:
                 mb_xc = m.normalize("critic", st.obs["critic"].view(L, -1)[idx].flatten(0, 1), arms).view(*idx.shape, -1)
-                mb_xc = m.pad_input("critic", mb_xc)
+                mb_xc = m.pad_input(mb_xc)
             mb_act, mb_mu = st.actions.view(L, -1)[idx], st.mu.view(L, -1)[idx]
             mb_v, mb_ret = st.values.view(L)[idx], st.returns.view(L)[idx]
             mb_adv, mb_logp = st.advantages.view(L)[idx], st.logp.view(L)[idx]
