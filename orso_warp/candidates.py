@@ -371,16 +371,11 @@ class GuardedReward:
     def pop_component_means(self) -> dict[str, float]:
         """Mean of the total reward and of each component since the last call (or up to ``start_read``);
         one transfer. Zeroes the sums."""
+        if self._snapshot is None and not self._read.pending:  # no copy started: read now
+            self.start_read()
         self._take_read()
-        if self._snapshot is not None:
-            count, _, *vals = self._snapshot
-            self._snapshot = None
-        elif self.sums is None:
-            return {}
-        else:
-            count, *vals = torch.cat([self.call_count.view(1), self.sums]).tolist()
-            self.call_count.zero_()
-            self.sums.zero_()
+        count, _, *vals = self._snapshot
+        self._snapshot = None
         if self.names is None or not vals:
             return {}
         return {} if count == 0 else {k: v / count for k, v in zip(["reward", *self.names], vals)}

@@ -239,10 +239,8 @@ class StackedActorCritic:
         """(blocks, rows, in) -> (blocks, rows, out) through ``net``'s MLP with per-block weights; with one
         weight set for every block (``P``'s pieces of leading size 1), one matmul over all rows."""
         layers = self._linear[net]
-        blocks, rows, d_in = x.shape
-        w_in = P[f"{net}.{layers[0]}"].shape[1]
-        if w_in != d_in:  # the stored input size (module docstring): zero columns
-            x = torch.nn.functional.pad(x, (0, w_in - d_in))
+        x = self.pad_input(x)  # the stored input size (module docstring): zero columns, if not padded yet
+        blocks, rows, w_in = x.shape
         one_set = P[f"{net}.{layers[0]}"].shape[0] == 1
         if one_set:
             x = x.reshape(blocks * rows, w_in)
