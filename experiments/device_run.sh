@@ -338,7 +338,9 @@ E2)
   # the cases not yet timed there (single K = 8, 16, split K = 16) (~9 min)
   timeout 300 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --compile on autotune --fused off on" \
     | tee "$out/bench_autotune_fused.txt"
-  timeout 240 bash -c "$(declare -f bt); bt --worlds 8192 --ks 8 16 --compile on" | tee "$out/bench_8192.txt"
+  # (E2_8192=0: the first half only, the 8192-world cases left for a later call of the session)
+  [ "${E2_8192:-1}" = 1 ] && timeout 240 bash -c "$(declare -f bt); bt --worlds 8192 --ks 8 16 --compile on" \
+    | tee "$out/bench_8192.txt"
   ;;
 F2)
   # Issue 18, for the next session: two more seeds of the ant's compiled and eager TF32 curves, four trainings
