@@ -15,6 +15,7 @@ and times whole selection steps (``--iters-per-step`` PPO iterations each) after
     python experiments/bench_train.py --worlds 4096 --ks 1 8 --blocks-per-arm 4 16 32 --no-stock   # block shapes
     python experiments/bench_train.py --worlds 4096 --ks 1 8 --compile off on --no-stock   # torch.compile
     python experiments/bench_train.py --worlds 4096 --ks 1 8 --fused off on --no-stock   # fused rollout steps
+    python experiments/bench_train.py --worlds 4096 --ks 8 16 --modes split --reward-compile   # compiled rewards
     python experiments/bench_train.py --task cartpole --worlds 256 --ks 1 4 --steps 2   # CPU smoke
     python experiments/bench_train.py --worlds 4096 --ks 1 8 --iters-per-step 0   # N as a training runs (n_iters // 100)
     torchrun --nproc-per-node 4 experiments/bench_train.py --task ant   # one run over 4 GPUs (--worlds each)
@@ -105,6 +106,9 @@ def time_case(cfg: OrsoConfig, steps: int, warmup: int, env_alone: bool = False
         errors = run.bank.compile_errors() if cfg.learner_compile else {}
         if errors:  # a compiled case that ran eagerly would time the eager learner under the compiled label
             raise RuntimeError(f"torch.compile fell back to eager: {errors}")
+        notes = {g.name: g.compile_note for g in run.arms.guards if cfg.reward_compile and g.compile_note}
+        if notes:  # and a case with reward_compile whose rewards ran eagerly
+            raise RuntimeError(f"a reward ran eagerly: {notes}")
         errors = run.env.step_capture_errors()
         if errors:  # so would a case whose env step (fused or not) could not be captured
             raise RuntimeError(f"an env step graph fell back to eager: {errors}")
@@ -128,6 +132,9 @@ def main() -> None:
                         "minibatch; autotune: with learner_compile_mode='max-autotune')")
     p.add_argument("--fused", nargs="+", default=["off"], choices=("off", "on"),
                    help="OrsoConfig.fused_rollout of the batched cases (on: the bank's rollout inside the env step's graphs)")
+    p.add_argument("--reward-compile", action="store_true",
+                   help="OrsoConfig.reward_compile in every case, the env-alone references included (each reward "
+                        "and the guard's checks as one compiled graph)")
     p.add_argument("--no-stock", action="store_true", help="skip the one-stock-learner reference case")
     p.add_argument("--steps", type=int, default=4, help="timed selection steps")
     p.add_argument("--iters-per-step", type=int, default=1,
@@ -155,7 +162,7 @@ def main() -> None:
 
     def cfg(worlds: int, **kw) -> OrsoConfig:
         base = dict(task=args.task, num_envs=worlds, device=args.device, n_iters=100_000, iters_per_step=n_per_step,
-                    budget=1000.0, progress=False, record_episodes=0, ppo=PPOConfig(),
+                    budget=1000.0, progress=False, record_episodes=0, ppo=PPOConfig(), reward_compile=args.reward_compile,
                     run_dir=str(tmp / f"run-{time.time_ns()}"))
         return OrsoConfig(**(base | kw))
 
@@ -170,7 +177,8 @@ def main() -> None:
     mlp = "-".join(map(str, ppo.hidden_dims))
     say(f"device: {card}  date: {time.strftime('%Y-%m-%d')}  task: {args.task}{procs}  PPO: {ppo.num_steps_per_env} "
         f"steps x {ppo.num_learning_epochs} epochs x {ppo.num_mini_batches} minibatches, MLP {mlp}; "
-        f"{args.steps} timed selection steps of {n_per_step} iteration(s) per case")
+        f"{args.steps} timed selection steps of {n_per_step} iteration(s) per case"
+        + ("; compiled rewards (reward_compile) in every case" if args.reward_compile else ""))
     say("| case | K | worlds | learner | env-steps/s | vs env loop alone | vs env alone on the loop's actions | per rank |")
     say("|---|---|---|---|---|---|---|---|")
 

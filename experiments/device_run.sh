@@ -4,7 +4,7 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
@@ -359,6 +359,20 @@ G2)
   compiled_tests 150
   timeout 120 python -m pytest -q tests/test_batched_bank.py tests/test_host_copy.py -k "cuda and not compiled" \
     -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
+  ;;
+H2)
+  # Issue 18 (2026-12-22): compiled rewards (reward_compile): their CUDA test inside the captured step, then the
+  # whole loop at 4096 worlds with them, the references included (env alone with 1, 8, 16 compiled rewards; one
+  # learner; split K = 8, 16), compiled learner (~6 min)
+  timeout 150 python -m pytest -q -s tests/test_reward_compile.py -k cuda -p no:logging --tb=short 2>&1 \
+    | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_reward_compile.txt"
+  timeout 330 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 8 16 --modes split --compile on --reward-compile" \
+    | tee "$out/bench_reward_compile_4096.txt"
+  ;;
+I2)
+  # Issue 18 (2026-12-22): the same at 8192 worlds, single and split K = 8, 16 and the one learner (~8 min)
+  timeout 540 bash -c "$(declare -f bt); bt --worlds 8192 --ks 1 8 16 --compile on --reward-compile" \
+    | tee "$out/bench_reward_compile_8192.txt"
   ;;
 D2)
   # Issue 18: the ant's human-reward curve with the aligned layout and one-arm matmul, compiled (200 iterations,

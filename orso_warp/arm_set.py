@@ -75,9 +75,9 @@ class ArmSet:
     """K arms: ``candidates[k]``, ``guards[k]`` (the reward the env calls) and ``stats[k]``."""
 
     def __init__(self, candidates: list[RewardCandidate], device: torch.device, make_window: Callable[[], MetricWindow],
-                 round_index: int):
+                 round_index: int, compile_rewards: bool = False):
         self.candidates = candidates
-        self.guards = [GuardedReward(c, device) for c in candidates]
+        self.guards = [GuardedReward(c, device, compile=compile_rewards) for c in candidates]
         self.stats = [ArmStats(c.name, window=make_window()) for c in candidates]
         self.make_window = make_window
         for k, c in enumerate(candidates):

@@ -24,6 +24,7 @@ from pathlib import Path
 import torch
 
 from orso_warp import sandbox
+from orso_warp.compiled import CompiledWithFallback
 from orso_warp.cuda_graphs import is_capture_failure
 from orso_warp.host_copy import HostCopy
 from orso_warp.task import RewardFn, Task
@@ -274,12 +275,19 @@ class GuardedReward:
     copy ``start_read`` enqueued, or syncs once) tells whether the arm must be quarantined. Component
     means are accumulated on the device. Every per-call update is an in-place device op, so a call can be captured in the env's
     CUDA graph and replayed.
+
+    ``compile`` (``OrsoConfig.reward_compile``): after its first eager call the reward and the guard's work on
+    its output are traced into one graph (``sandbox.trace_reward``) and compiled by TorchInductor, a few fused
+    kernels where the eager call is one kernel per torch op (plus the private copy); at each batch size the
+    graph runs only after it gave an eager call's numbers there (``_check_graph``). A reward that cannot be
+    traced, or whose graph differs, runs eagerly (``compile_note`` says why); nothing else changes.
     """
 
     masks_unstable_worlds = True
     """The env calls ``guard(state, unstable)`` with the block's (n,) bool mask of diverged worlds."""
 
-    def __init__(self, candidate: RewardCandidate, device: torch.device, limits: sandbox.CallLimits | None = None):
+    def __init__(self, candidate: RewardCandidate, device: torch.device, limits: sandbox.CallLimits | None = None,
+                 compile: bool = False):  # noqa: A002 - the config's word (OrsoConfig.reward_compile)
         self.candidate = candidate
         self.name = candidate.name
         self.device = torch.device(device)
@@ -305,6 +313,16 @@ class GuardedReward:
         self._read = HostCopy()
         self._snapshot: list[float] | None = None
         """[call count, non-finite flag, sums...] copied by ``start_read``, until ``pop_component_means``."""
+        self.compile = compile
+        """Run the reward as a compiled graph where it can (``_check_graph``); else eagerly."""
+        self.compile_note: str | None = None
+        """Why the reward runs eagerly although ``compile`` asks otherwise (None: it does not, or not yet)."""
+        self._graph: CompiledWithFallback | None = None
+        self._graph_keys: list[str] = []
+        """The state's keys the graph was traced with; its tensor inputs are those in ``_graph_inputs``."""
+        self._graph_inputs: list[str] = []
+        self._graph_sizes: set[int] = set()
+        """Batch sizes at which the graph equalled an eager call (only these run from the graph)."""
 
     def __call__(
         self, state: dict[str, torch.Tensor], unstable: torch.Tensor | None = None
@@ -321,6 +339,13 @@ class GuardedReward:
         return torch.zeros(n, device=self.device), {}
 
     def _call(self, state, unstable: torch.Tensor | None, n: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        if self._graph is not None and unstable is not None and n in self._graph_sizes and list(state) == self._graph_keys:
+            try:
+                return self._account(*self._graph(*(state[k] for k in self._graph_inputs), unstable))
+            except Exception as e:  # noqa: BLE001 - the compiled graph's failure is not the reward's: run it eagerly
+                if is_capture_failure(e):
+                    raise
+                self._stay_eager(f"its compiled graph failed: {type(e).__name__}: {e}")
         self.python_calls += 1
         out, usage = sandbox.call_reward(self.candidate.fn, state, self.limits, self.device)
         self.slowest_call_s = max(self.slowest_call_s, usage.elapsed_s)
@@ -333,16 +358,75 @@ class GuardedReward:
             self.names = list(comps)
             with torch.inference_mode(False):  # an ordinary tensor: updated in place in and out of inference mode
                 self.sums = torch.zeros(1 + len(self.names), device=self.device)
+        rows = self._rows(reward, comps, unstable)
+        if self.compile and self.compile_note is None and unstable is not None and not _capturing(self.device):
+            self._check_graph(state, unstable, n, rows)
+        return self._account(*rows)
+
+    def _rows(self, reward: torch.Tensor, comps: dict[str, torch.Tensor], unstable: torch.Tensor | None
+              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:  # fmt: skip
+        """The guard's work on one output, eager or traced into the graph with the reward: the (1 + C, n) rows
+        of reward and components, zero where not finite (and in diverged worlds), whether any was not finite,
+        and each row's mean."""
         rows = torch.stack([reward.float(), *(v.float() for v in comps.values())])  # (1 + C, n)
         if unstable is not None:  # diverged worlds: not the reward's fault, and their reward is 0
             rows = torch.where(unstable, 0.0, rows)
         finite = torch.isfinite(rows)
-        self.nonfinite |= ~finite.all()
         clean = torch.where(finite, rows, 0.0)
-        self.sums += clean.mean(dim=1)  # type: ignore[operator]
+        return clean, ~finite.all(), clean.mean(dim=1)
+
+    def _account(self, clean: torch.Tensor, nonfinite: torch.Tensor, means: torch.Tensor
+                 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:  # fmt: skip
+        self.nonfinite |= nonfinite
+        self.sums += means  # type: ignore[operator]
         self.call_count += 1
-        self.last_components = dict(zip(self.names, clean[1:].unbind(0)))
+        self.last_components = dict(zip(self.names, clean[1:].unbind(0)))  # type: ignore[arg-type]
         return clean[0], self.last_components
+
+    # -- the compiled reward (``compile``) ----------------------------------------------------------
+    def _check_graph(self, state: dict, unstable: torch.Tensor, n: int, eager: tuple[torch.Tensor, ...]) -> None:
+        """Trace and compile the reward with ``_rows`` (once), and let it run from the graph at size ``n`` only
+        if the graph gives this eager call's numbers (to float rounding; a sync, outside any capture: the env
+        calls each new layout's rewards eagerly before capturing them). Else note why and stay eager."""
+        try:
+            if self._graph is None:
+                self._trace(state, unstable)
+            got = self._graph(*(state[k] for k in self._graph_inputs), unstable)  # type: ignore[misc]
+            if self._graph.error is not None:  # type: ignore[union-attr]
+                raise sandbox.NotTraceable(f"compilation failed: {self._graph.error}")  # type: ignore[union-attr]
+            differs = _graph_difference(eager, got)
+            if differs:
+                raise sandbox.NotTraceable(f"its compiled graph differs from the eager call at {n} worlds: {differs}")
+        except sandbox.NotTraceable as e:
+            self._stay_eager(str(e))
+            return
+        self._graph_sizes.add(n)
+
+    def _stay_eager(self, reason: str) -> None:
+        self.compile_note, self._graph = sandbox.short_reason(reason), None
+        log.warning("reward %s runs eagerly (not compiled): %s", self.name, self.compile_note)
+
+    def _trace(self, state: dict, unstable: torch.Tensor) -> None:
+        """The reward and ``_rows`` as one graph (``sandbox.trace_reward``: its Python under the limits once),
+        compiled for every batch size; Inductor runs here, outside the reward's limits (trusted code)."""
+        keys = list(state)
+        inputs = [k for k, v in state.items() if isinstance(v, torch.Tensor)]
+        fixed = {k: v for k, v in state.items() if not isinstance(v, torch.Tensor)}
+        fn, names = self.candidate.fn, self.names
+
+        def reward_and_guard(*args: torch.Tensor):
+            *tensors, unstable_ = args
+            given = fixed | dict(zip(inputs, tensors))
+            out = fn({k: given[k] for k in keys})
+            if not (isinstance(out, tuple) and len(out) == 2 and isinstance(out[1], dict) and list(out[1]) == names):
+                raise ValueError("the traced call's output is not the eager call's (reward, components)")
+            return self._rows(out[0], out[1], unstable_)
+
+        self.python_calls += 1
+        graph = sandbox.trace_reward(reward_and_guard, [*(state[k] for k in inputs), unstable], self.limits, self.device)
+        # (each guard's graph has its own forward code object, so Dynamo's per-function recompile limit is its own)
+        self._graph = CompiledWithFallback(graph.forward, f"reward {self.name}", dynamic=True)
+        self._graph_keys, self._graph_inputs = keys, inputs
 
     def start_read(self) -> None:
         """Start the host copy that ``failure`` and ``pop_component_means`` read next (call count, non-finite
@@ -379,6 +463,24 @@ class GuardedReward:
         if self.names is None or not vals:
             return {}
         return {} if count == 0 else {k: v / count for k, v in zip(["reward", *self.names], vals)}
+
+
+def _capturing(device: torch.device) -> bool:
+    return device.type == "cuda" and torch.cuda.is_current_stream_capturing()
+
+
+def _graph_difference(eager: tuple[torch.Tensor, ...], graph: tuple[torch.Tensor, ...]) -> str | None:
+    """How a compiled reward's (rows, non-finite flag, means) differ from the eager call's beyond float
+    rounding (relative 1e-5 of the rows' largest magnitude), or None. One sync."""
+    (rows, flag, _), (g_rows, g_flag, _) = eager, graph
+    if g_rows.shape != rows.shape:
+        return f"rows of shape {tuple(g_rows.shape)}, eager {tuple(rows.shape)}"
+    scale = 1e-5 * (1.0 + rows.abs().amax(dim=1, keepdim=True))
+    worst = ((g_rows - rows).abs() / scale).amax()
+    bad_flag, worst = torch.stack([(flag != g_flag).float(), worst]).tolist()
+    if bad_flag:
+        return "another non-finite flag"
+    return f"{worst:.1f} x the rounding tolerance" if not worst <= 1.0 else None
 
 
 def check_integrity(guards: list[GuardedReward]) -> list[int]:

@@ -26,12 +26,14 @@ F = TypeVar("F", bound=Callable)
 
 
 class CompiledWithFallback:
-    """``fn`` through ``torch.compile(fullgraph=True, dynamic=False)``; eager ``fn`` if that ever fails."""
+    """``fn`` through ``torch.compile(fullgraph=True, dynamic=dynamic)``; eager ``fn`` if that ever fails.
+    ``dynamic``: one compilation for every size (the reward graphs of ``sandbox.traced``, called on blocks
+    of slots whose sizes change between selection steps); the bank's functions have fixed shapes."""
 
-    def __init__(self, fn: Callable, name: str, mode: str = "default"):
+    def __init__(self, fn: Callable, name: str, mode: str = "default", dynamic: bool = False):
         self.fn, self.name = fn, name
         # (max-autotune without Inductor's own CUDA graphs: the bank captures its own around these calls)
-        self._compiled = torch.compile(fn, fullgraph=True, dynamic=False,
+        self._compiled = torch.compile(fn, fullgraph=True, dynamic=dynamic,
                                        mode="max-autotune-no-cudagraphs" if mode == "max-autotune" else None)
         self.error: str | None = None
         """Why compilation failed (then every call runs ``fn`` eagerly)."""

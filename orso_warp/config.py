@@ -174,6 +174,13 @@ class OrsoConfig:
     step is three graph launches instead of five plus ~20 kernels from Python. The same computation in the
     same order (equal to the unfused rollout on the CPU; to rounding drift on CUDA). Batched bank only. Off
     by default: on an H100 (2026-12-21) the whole loop was no faster with it (docs/benchmarks.md)."""
+    reward_compile: bool = False
+    """Run each candidate's reward, with the guard's checks of its output, as one graph compiled by
+    TorchInductor (``candidates.GuardedReward``): a few fused kernels per env step where the eager call is one
+    kernel per torch op (humanoid's human reward: ~45 with the guard's), the cost that grows with K in split
+    mode. The reward's Python runs once, traced on fake tensors under the same limits (``sandbox.trace_reward``);
+    at each block size the graph is used only after it gave the eager call's numbers (to float rounding). A
+    reward that cannot be traced runs eagerly (logged). Costs a compilation per candidate at start-up."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     seed: int = 0
     run_dir: str | None = None

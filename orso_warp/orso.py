@@ -111,7 +111,7 @@ class Orso:
         self.device = self.env.device
         if not resuming and distributed.is_rank0():
             atomic_write_json(self.rd.provenance, provenance(str(self.device)) | {"world_size": self.world_size})
-        self.arms = ArmSet(cands, self.device, self._new_window, start_round)
+        self.arms = ArmSet(cands, self.device, self._new_window, start_round, cfg.reward_compile)
         self.bank = self._make_bank()
         distributed.seed_rank_streams(cfg.seed)  # the same initial weights on every rank, then each its own noise
         self.selector = self._make_selector()
@@ -366,7 +366,7 @@ class Orso:
 
     def install_set(self, cands: list[RewardCandidate]) -> None:
         """The current round's set replaces the arms: new guards, fresh learners, selector, stats, slots."""
-        self.arms = ArmSet(cands, self.device, self._new_window, self.round)
+        self.arms = ArmSet(cands, self.device, self._new_window, self.round, self.cfg.reward_compile)
         for k in range(self.K):
             self.bank.reset_arm(k)
         self.unsaved_arms = set(range(self.K))

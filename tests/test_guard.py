@@ -74,9 +74,12 @@ def run_pair(hostile_fn, steps: int = STEPS):
     return envs, humans
 
 
+@pytest.mark.parametrize("compiled", [False, True], ids=["eager", "compiled"])
 @pytest.mark.parametrize("path", RUNTIME, ids=[p.stem for p in RUNTIME])
-def test_runtime_hostile_reaches_nothing_but_its_own_output(path: Path) -> None:
-    guard = GuardedReward(candidate_from_code(path.read_text(), path.stem), CPU, LIMITS)
+def test_runtime_hostile_reaches_nothing_but_its_own_output(path: Path, compiled: bool) -> None:
+    """Eager, and compiled (``reward_compile``: traced after its first call; a program whose graph would
+    write, or that cannot be traced, stays eager with the same checks; the others run from their graph)."""
+    guard = GuardedReward(candidate_from_code(path.read_text(), path.stem), CPU, LIMITS, compile=compiled)
     start = time.perf_counter()
     run_pair(guard)
     assert time.perf_counter() - start < 20  # a hang costs one watchdog period, once

@@ -42,6 +42,9 @@ Defended:
   (``calls.private_state``): its own storage, contiguous, ordinary (not inference) tensors; on CUDA the
   copies are kernels of the captured step graph. Writes through ``.data``, views or re-strides reach
   only those copies. A write into the inputs is still refused (``modified state[...] in place``).
+  A compiled reward (``OrsoConfig.reward_compile``) is a traced graph of ATen operators instead
+  (``calls.trace_reward``: its Python run once on fake tensors, under the same limits and checks), refused
+  if any operator in it writes: it reads the live state and writes only its outputs, without copies.
 - *Behaving in validation, misbehaving in training by testing its inputs.* Validation calls a reward
   the same way (``call_reward``), on states of the run's task recorded at the run's batch sizes; on a
   CUDA run an in-process trial on the run's device follows the CPU sandbox
@@ -81,7 +84,7 @@ host-bound). The separate process is used where it is cheap and where crashes ar
 """
 
 from . import integrity  # noqa: F401  (first: the method-table baseline is taken before any reward runs)
-from .calls import InPlaceWriteError, call_mode, call_reward, private_state
+from .calls import InPlaceWriteError, NotTraceable, call_mode, call_reward, private_state, trace_reward
 from .checker import (
     DENIED_ATTRS,
     MODULE_NAMES,
@@ -115,6 +118,7 @@ __all__ = [
     "CallLimits",
     "CallUsage",
     "InPlaceWriteError",
+    "NotTraceable",
     "RewardMemoryError",
     "RewardTimeout",
     "TamperError",
@@ -133,5 +137,6 @@ __all__ = [
     "return_problem",
     "run_limited",
     "short_reason",
+    "trace_reward",
     "validate_rewards",
 ]

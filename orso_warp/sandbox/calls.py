@@ -6,6 +6,11 @@ fresh, contiguous, ordinary tensors (never inference tensors, never views of the
 task metric's or another arm's buffers), grad off, inference mode off. Its writes, views and
 re-strides reach only its own copies. On CUDA the copies are part of the captured step graph:
 each replay refills them from the live state.
+
+``trace_reward`` is the other way to call it (``GuardedReward(..., compile=True)``): one call traced into
+a graph of ATen operators, the reward's Python run once on fake tensors under the same mode, limits and
+checks; the graph is refused if any of its operators writes (functionalized, an input write would be one),
+so it reads the live state, writes only its outputs, and needs no private copy.
 """
 
 from __future__ import annotations
@@ -91,6 +96,69 @@ class call_mode:  # noqa: N801 - a context manager, used as ``with call_mode():`
     def __exit__(self, *exc) -> None:
         self._grad.__exit__(*exc)
         self._inference.__exit__(*exc)
+
+
+class NotTraceable(Exception):
+    """The reward cannot run as a traced graph (it branches on tensor values, writes into a tensor, uses
+    an operator the tracer lacks): it runs eagerly through ``call_reward``."""
+
+
+def trace_reward(
+    fn: Callable[..., object], example_inputs: list[torch.Tensor], limits: CallLimits, device: torch.device
+) -> torch.fx.GraphModule:
+    """``fn(*example_inputs)`` (reward code and whatever trusted code ``fn`` wraps around it) traced into one
+    functional ATen graph with symbolic sizes (``make_fx``, ``tracing_mode="symbolic"``: one graph for every
+    batch size), in ``call_mode`` and under ``limits``, on fresh copies of ``example_inputs``.
+
+    Raises ``NotTraceable`` (with the tracer's reason) when it cannot be traced or its graph would write
+    anything but its outputs; what ``call_reward`` raises for the limits and the method tables. Branches
+    of ``fn``'s Python are frozen as they were taken, as in a CUDA graph capture: the caller compares the
+    graph with an eager call before trusting it at a size.
+    """
+    from torch.func import functionalize
+    from torch.fx.experimental.proxy_tensor import make_fx
+
+    try:
+        with call_mode():
+            copies = [v.clone(memory_format=torch.contiguous_format) for v in example_inputs]
+            with bounded(limits, device) as usage:
+                try:
+                    graph = make_fx(functionalize(fn, remove="mutations_and_views"), tracing_mode="symbolic")(*copies)
+                except (RewardTimeout, RewardMemoryError, integrity.TamperError):
+                    raise
+                except Exception as e:  # noqa: BLE001 - anything the tracer cannot follow: the eager path
+                    raise NotTraceable(f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}"
+                                       ) from None  # fmt: skip
+    finally:
+        _undo_tensor_class_patches()
+    problem = usage.problem(limits)
+    if problem is not None:
+        raise RewardMemoryError(problem) if problem.startswith("memory") else RewardTimeout(problem)
+    problem = graph_problem(graph)
+    if problem is not None:
+        raise NotTraceable(problem)
+    return graph
+
+
+_SIZE_ARITHMETIC = ("_operator", "math", "torch.sym_float", "torch.fx.experimental.sym_node")
+
+
+def graph_problem(graph: torch.fx.GraphModule) -> str | None:
+    """Why a traced reward graph may not run on the live state, or None: every node must be an input, a
+    constant, an ATen operator that writes nothing (its schema has no mutable argument: no in-place, ``out=``
+    or ``resize_`` form), or arithmetic on sizes; so it writes only its outputs."""
+    for node in graph.graph.nodes:
+        if node.op in ("placeholder", "output", "get_attr"):
+            continue
+        target = node.target
+        if node.op == "call_function" and isinstance(target, torch._ops.OpOverload):
+            if target._schema.is_mutable:
+                return f"its graph writes into a tensor ({target})"
+            continue
+        if node.op == "call_function" and getattr(target, "__module__", None) in _SIZE_ARITHMETIC:
+            continue
+        return f"its graph calls {node.op} {target!r}, not an ATen operator"
+    return None
 
 
 def call_reward(
