@@ -4,7 +4,7 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
@@ -368,6 +368,16 @@ H2)
     | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_reward_compile.txt"
   timeout 330 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 8 16 --modes split --compile on --reward-compile" \
     | tee "$out/bench_reward_compile_4096.txt"
+  ;;
+J2)
+  # Issue 18 (2026-12-22): H2's whole loop with compiled rewards aborted at its 8-reward case (capture
+  # invalidated, in C++): the compiled rewards' CUDA tests one by one, with Python's stack on an abort and
+  # Dynamo's recompiles, then part E2's first half (no compiled rewards) (~8 min)
+  for t in 64 4096; do
+    TORCH_LOGS=recompiles timeout 120 python -X faulthandler -m pytest -q -s tests/test_reward_compile.py -k "cuda and $t" \
+      -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -40 | tee -a "$out/tests_reward_compile.txt"
+  done
+  E2_8192=0 bash experiments/device_run.sh "$out" E2
   ;;
 I2)
   # Issue 18 (2026-12-22): the same at 8192 worlds, single and split K = 8, 16 and the one learner (~8 min)

@@ -138,15 +138,17 @@ def test_orso_split_run_with_compiled_rewards(tmp_path) -> None:
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
-def test_compiled_rewards_in_the_captured_step_graph() -> None:
-    """Humanoid's human reward on 4 blocks, compiled, inside the captured step (a layout change included):
+@pytest.mark.parametrize("n,first,second", [(64, [16, 16, 16, 16], [8, 24, 16, 16]),
+                                            (4096, [512] * 8, [1024, 256, 512, 512, 256, 512, 512, 512])])
+def test_compiled_rewards_in_the_captured_step_graph_cuda(n: int, first: list[int], second: list[int]) -> None:
+    """Humanoid's human reward on K blocks, compiled, inside the captured step (a layout change included):
     the eager graphed env's rewards to float rounding, and no reward Python at the graph's replays."""
-    pairs = guards(Path(get_task("humanoid").human_reward), torch.device("cuda"), k=4)
-    diffs = run_pair("cuda", "humanoid", pairs, [(0, [16, 16, 16, 16]), (10, [8, 24, 16, 16])], steps=25, n=64)
+    pairs = guards(Path(get_task("humanoid").human_reward), torch.device("cuda"), k=len(first))
+    diffs = run_pair("cuda", "humanoid", pairs, [(0, first), (10, second)], steps=25, n=n)
     worst = float(torch.stack(diffs).max())
-    print(f"compiled vs eager reward, largest difference: {worst:.2e}")
+    print(f"compiled vs eager reward at {n} worlds, {len(first)} blocks, largest difference: {worst:.2e}")
     assert worst <= 1e-4
     compiled = [c for _, c in pairs]
-    assert [g.compile_note for g in compiled] == [None] * 4
-    # (first call + trace; at the new layout an eager check (sizes 8 and 24 only) and the capture, which ran the graph)
-    assert [g.python_calls for g in compiled] == [3, 3, 2, 2]
+    assert [g.compile_note for g in compiled] == [None] * len(first)
+    # first call + trace; at the new layout an eager check where the size is new, then its capture runs the graph
+    assert [g.python_calls for g in compiled] == [2 + (b != a) for a, b in zip(first, second)]
