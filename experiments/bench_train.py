@@ -36,6 +36,7 @@ steps over the slowest rank's time), and of each rank.
 from __future__ import annotations
 
 import argparse
+import gc
 import itertools
 import os
 import tempfile
@@ -115,6 +116,7 @@ def time_case(cfg: OrsoConfig, steps: int, warmup: int, env_alone: bool = False
         return (*rate, replay)
     finally:
         run.close()
+        gc.collect()  # this case's graphs freed now, not by a collection during the next case's captures
 
 
 def main() -> None:

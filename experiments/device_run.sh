@@ -371,13 +371,14 @@ H2)
   ;;
 J2)
   # Issue 18 (2026-12-22): H2's whole loop with compiled rewards aborted at its 8-reward case (capture
-  # invalidated, in C++): the compiled rewards' CUDA tests one by one, with Python's stack on an abort and
-  # Dynamo's recompiles, then part E2's first half (no compiled rewards) (~8 min)
+  # invalidated, in C++; the capture now runs with Python's garbage collector off): the compiled rewards' CUDA
+  # tests one by one, with Python's stack on an abort and Dynamo's recompiles, then H2's whole loop (~8 min)
   for t in 64 4096; do
     TORCH_LOGS=recompiles timeout 120 python -X faulthandler -m pytest -q -s tests/test_reward_compile.py -k "cuda and $t" \
       -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -40 | tee -a "$out/tests_reward_compile.txt"
   done
-  E2_8192=0 bash experiments/device_run.sh "$out" E2
+  timeout 330 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 8 16 --modes split --compile on --reward-compile" \
+    | tee "$out/bench_reward_compile_4096.txt"
   ;;
 I2)
   # Issue 18 (2026-12-22): the same at 8192 worlds, single and split K = 8, 16 and the one learner (~8 min)

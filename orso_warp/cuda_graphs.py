@@ -13,9 +13,11 @@ t.any():``) cannot be captured at all.
 
 from __future__ import annotations
 
+import gc
 import logging
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Generic, TypeVar
 
 import torch
@@ -32,6 +34,22 @@ def is_capture_failure(e: BaseException) -> bool:
     (a host sync such as ``.item()`` or ``if t.any():`` raises ``torch.AcceleratorError``), not a bug of
     the code being captured. The reward guard passes these on to the capture and quarantines the rest."""
     return _captures_in_progress > 0 and (isinstance(e, torch.AcceleratorError) or "captur" in str(e).lower())
+
+
+@contextmanager
+def no_garbage_collection() -> Iterator[None]:
+    """Python's cyclic garbage collector off for a capture. A collection can run at any allocation; one
+    during a capture may free an older run's CUDA graph, event or Warp module, whose destructor makes a CUDA
+    call a capture cannot hold: the capture is invalidated inside a destructor and the process aborts
+    ("terminate called ... cudaErrorStreamCaptureInvalidated"; seen with compiled rewards, whose Dynamo
+    caches leave reference cycles). The garbage is collected after the capture instead."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 def _end_generator_capture(generators: tuple[torch.Generator, ...], stream: torch.cuda.Stream) -> None:
@@ -118,7 +136,7 @@ class GraphedCall(Generic[T]):
                 graph.register_generator_state(g)
             # capture_begin/end rather than torch.cuda.graph(), which also runs gc.collect() and
             # empty_cache() per capture (~0.1 s; the env captures one graph per reward-slot layout).
-            with torch.cuda.stream(self.stream):
+            with torch.cuda.stream(self.stream), no_garbage_collection():
                 graph.capture_begin(capture_error_mode="thread_local")
                 try:
                     outputs = self.fn()

@@ -20,6 +20,7 @@ import mujoco_warp as mjw
 import torch
 import warp as wp
 
+from orso_warp.cuda_graphs import no_garbage_collection
 from orso_warp.task import PhysicsOptions  # defined with the task API; imported from here too
 
 log = logging.getLogger(__name__)
@@ -206,7 +207,7 @@ class BatchedSim:
                 if saved is not None:
                     for k, v in saved.items():
                         getattr(self, k).copy_(v)
-                with wp.ScopedCapture() as cap:
+                with no_garbage_collection(), wp.ScopedCapture() as cap:
                     fn()
                 self._graphs[name] = graph = cap.graph
             wp.capture_launch(graph)
