@@ -1,4 +1,5 @@
-"""torch.compile for the batched bank's hot functions, with the eager function as the fallback.
+"""torch.compile for the batched bank's hot functions (and the traced reward graphs of
+``candidates.GuardedReward``), with the eager function as the fallback.
 
 The bank's rollout step and PPO minibatch are hundreds of small elementwise kernels (log-probs, KL,
 clipped losses, Adam, and their backward) around a few batched matmuls; on a GPU each kernel costs a
@@ -10,6 +11,8 @@ Compilation needs a working backend (Triton on CUDA, a C++ compiler on the CPU);
 function runs eagerly from then on and the reason is logged, so ``learner_compile`` never stops a run.
 Each bank of other shapes compiles anew (``dynamic=False``): past Dynamo's ``recompile_limit`` per
 function (8), a process that builds many such banks runs the later ones eagerly, with torch's warning.
+The reward graphs compile with ``dynamic=True`` (one compilation for every block size), each graph module
+its own function for Dynamo.
 """
 
 from __future__ import annotations
