@@ -141,10 +141,12 @@ def test_orso_split_run_with_compiled_rewards(tmp_path) -> None:
 @pytest.mark.parametrize("n,first,second", [(64, [16, 16, 16, 16], [8, 24, 16, 16]),
                                             (4096, [512] * 8, [1024, 256, 512, 512, 256, 512, 512, 512])])
 def test_compiled_rewards_in_the_captured_step_graph_cuda(n: int, first: list[int], second: list[int]) -> None:
-    """Humanoid's human reward on K blocks, compiled, inside the captured step (a layout change included):
-    the eager graphed env's rewards to float rounding, and no reward Python at the graph's replays."""
-    pairs = guards(Path(get_task("humanoid").human_reward), torch.device("cuda"), k=len(first))
-    diffs = run_pair("cuda", "humanoid", pairs, [(0, first), (10, second)], steps=25, n=n)
+    """The human reward on K blocks, compiled, inside the captured step (a layout change included): the eager
+    graphed env's rewards to float rounding, and no reward Python at the graph's replays. Cart-pole: its physics
+    is deterministic on the GPU, so the two envs stay equal (the humanoid's contacts are not: the two envs
+    were not bit-equal after one step on an H200, 2026-12-22)."""
+    pairs = guards(Path(get_task("cartpole").human_reward), torch.device("cuda"), k=len(first))
+    diffs = run_pair("cuda", "cartpole", pairs, [(0, first), (10, second)], steps=25, n=n)
     worst = float(torch.stack(diffs).max())
     print(f"compiled vs eager reward at {n} worlds, {len(first)} blocks, largest difference: {worst:.2e}")
     assert worst <= 1e-4
