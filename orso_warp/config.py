@@ -180,7 +180,11 @@ class OrsoConfig:
     kernel per torch op (humanoid's human reward: ~45 with the guard's), the cost that grows with K in split
     mode. The reward's Python runs once, traced on fake tensors under the same limits (``sandbox.trace_reward``);
     at each block size the graph is used only after it gave the eager call's numbers (to float rounding). A
-    reward that cannot be traced runs eagerly (logged). Costs a compilation per candidate at start-up."""
+    reward that cannot be traced runs eagerly (logged). Costs a compilation per candidate at start-up. On an
+    H200 (2026-12-22, humanoid, 4096 worlds) the env with 8 / 16 rewards went from 0.90 / 0.81 to 0.97 / 0.94
+    of the env with one, split K = 8 / 16 from 0.72 / 0.66 to 0.77 / 0.75 of the env loop (docs/benchmarks.md).
+    Off by default until its CUDA test (tests/test_reward_compile.py) has passed on a GPU; on the CPU the
+    compilation (a C++ compiler) costs more than it saves."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     seed: int = 0
     run_dir: str | None = None
