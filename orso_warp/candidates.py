@@ -391,14 +391,18 @@ class GuardedReward:
         try:
             if self._graph is None:
                 self._trace(state, unstable)
+            elif list(state) != self._graph_keys:
+                raise sandbox.NotTraceable("the reward state's keys changed since the trace")
             got = self._graph(*(state[k] for k in self._graph_inputs), unstable)  # type: ignore[misc]
             if self._graph.error is not None:  # type: ignore[union-attr]
                 raise sandbox.NotTraceable(f"compilation failed: {self._graph.error}")  # type: ignore[union-attr]
             differs = _graph_difference(eager, got)
             if differs:
                 raise sandbox.NotTraceable(f"its compiled graph differs from the eager call at {n} worlds: {differs}")
-        except sandbox.NotTraceable as e:
-            self._stay_eager(str(e))
+        except (sandbox.RewardTimeout, sandbox.RewardMemoryError, sandbox.TamperError):
+            raise  # the reward's own Python broke its limits while traced: as in an eager call, its failure
+        except Exception as e:  # noqa: BLE001 - tracing, compiling or comparing failed: not the reward's fault
+            self._stay_eager(str(e) if isinstance(e, sandbox.NotTraceable) else f"{type(e).__name__}: {e}")
             return
         self._graph_sizes.add(n)
 
