@@ -321,6 +321,8 @@ class GuardedReward:
         self._graph_keys: list[str] = []
         """The state's keys the graph was traced with; its tensor inputs are those in ``_graph_inputs``."""
         self._graph_inputs: list[str] = []
+        self._graph_fixed: dict[str, object] = {}
+        """The state's non-tensor values at the trace (constants of the graph)."""
         self._graph_sizes: set[int] = set()
         """Batch sizes at which the graph equalled an eager call (only these run from the graph)."""
 
@@ -339,7 +341,7 @@ class GuardedReward:
         return torch.zeros(n, device=self.device), {}
 
     def _call(self, state, unstable: torch.Tensor | None, n: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        if self._graph is not None and unstable is not None and n in self._graph_sizes and list(state) == self._graph_keys:
+        if self._graph is not None and unstable is not None and self._graph_fits(state, n):
             try:
                 return self._account(*self._graph(*(state[k] for k in self._graph_inputs), unstable))
             except Exception as e:  # noqa: BLE001 - the compiled graph's failure is not the reward's: run it eagerly
@@ -391,8 +393,8 @@ class GuardedReward:
         try:
             if self._graph is None:
                 self._trace(state, unstable)
-            elif list(state) != self._graph_keys:
-                raise sandbox.NotTraceable("the reward state's keys changed since the trace")
+            elif list(state) != self._graph_keys or any(state[k] != v for k, v in self._graph_fixed.items()):
+                raise sandbox.NotTraceable("the reward state's keys or non-tensor values changed since the trace")
             got = self._graph(*(state[k] for k in self._graph_inputs), unstable)  # type: ignore[misc]
             if self._graph.error is not None:  # type: ignore[union-attr]
                 raise sandbox.NotTraceable(f"compilation failed: {self._graph.error}")  # type: ignore[union-attr]
@@ -405,6 +407,13 @@ class GuardedReward:
             self._stay_eager(str(e) if isinstance(e, sandbox.NotTraceable) else f"{type(e).__name__}: {e}")
             return
         self._graph_sizes.add(n)
+
+    def _graph_fits(self, state: dict, n: int) -> bool:
+        """Whether this call may run from the graph: a checked size, the traced keys, and the state's non-tensor
+        values as traced (the graph holds them as constants; a changed one sends the call down the eager path,
+        whose check then finds the graph stale)."""
+        return (n in self._graph_sizes and list(state) == self._graph_keys
+                and all(state[k] == v for k, v in self._graph_fixed.items()))  # fmt: skip
 
     def _stay_eager(self, reason: str) -> None:
         self.compile_note, self._graph = sandbox.short_reason(reason), None
@@ -430,7 +439,7 @@ class GuardedReward:
         graph = sandbox.trace_reward(reward_and_guard, [*(state[k] for k in inputs), unstable], self.limits, self.device)
         # (each guard's graph has its own forward code object, so Dynamo's per-function recompile limit is its own)
         self._graph = CompiledWithFallback(graph.forward, f"reward {self.name}", dynamic=True)
-        self._graph_keys, self._graph_inputs = keys, inputs
+        self._graph_keys, self._graph_inputs, self._graph_fixed = keys, inputs, fixed
 
     def start_read(self) -> None:
         """Start the host copy that ``failure`` and ``pop_component_means`` read next (call count, non-finite

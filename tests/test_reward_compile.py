@@ -32,6 +32,12 @@ def compute_reward(state):
         return torch.ones_like(state["pole_angle"]), {}
     return torch.zeros_like(state["pole_angle"]), {}
 '''
+SCALED = '''import torch
+
+
+def compute_reward(state):
+    return state["x"] * state["scale"], {}
+'''
 VALUE_BRANCH = '''import torch
 
 
@@ -106,6 +112,20 @@ def test_a_reward_that_cannot_be_traced_runs_eagerly() -> None:
     comp = pairs[0][1]
     assert comp.compile_note and "data-dependent" in comp.compile_note and comp.python_calls == 1 + 5
     assert comp.failure() is None  # not the reward's fault: it is not quarantined
+
+
+def test_a_changed_non_tensor_value_of_the_state_is_not_read_from_the_graph() -> None:
+    """The graph holds the state's non-tensor values as constants: when one changes, the call is eager (and
+    the stale graph is dropped), as a CUDA graph of the step would need a new capture."""
+    guard = GuardedReward(candidate_from_code(SCALED, "scaled"), torch.device("cpu"), LIMITS, compile=True)
+    x, ok = torch.arange(8.0), torch.zeros(8, dtype=torch.bool)
+    with torch.inference_mode():
+        assert torch.equal(guard({"actions": x[:, None], "x": x, "scale": 2.0}, ok)[0], 2 * x)
+        assert guard._graph_sizes == {8} and guard.python_calls == 2
+        assert torch.equal(guard({"actions": x[:, None], "x": x, "scale": 2.0}, ok)[0], 2 * x)
+        assert guard.python_calls == 2  # from the graph
+        assert torch.equal(guard({"actions": x[:, None], "x": x, "scale": 3.0}, ok)[0], 3 * x)
+    assert guard._graph is None and "non-tensor values changed" in guard.compile_note
 
 
 def test_trace_refuses_a_graph_that_writes() -> None:
