@@ -62,6 +62,7 @@ def main() -> None:
     ap.add_argument("--precision", default="tf32", choices=("fp32", "tf32"), help="OrsoConfig.learner_precision")
     ap.add_argument("--compile", action="store_true", help="OrsoConfig.learner_compile")
     ap.add_argument("--fused", action="store_true", help="OrsoConfig.fused_rollout")
+    ap.add_argument("--reward-compile", action="store_true", help="OrsoConfig.reward_compile")
     ap.add_argument("--iters", type=int, default=3, help="selection steps on the CUDA-event timeline")
     ap.add_argument("--timeline-only", action="store_true", help="skip the torch-profiler sections")
     ap.add_argument("--trace", default=None)
@@ -71,13 +72,14 @@ def main() -> None:
                      iters_per_step=args.iters_per_step, baseline=args.baseline,
                      record_episodes=0, eval_episodes=0, progress=False, ppo=PPOConfig(),
                      learner_precision=args.precision, learner_compile=args.compile,
-                     fused_rollout=args.fused)
+                     fused_rollout=args.fused, reward_compile=args.reward_compile)
     run = Orso(cfg)
     run.log.iteration = lambda *a, **k: None  # TensorBoard I/O is not the loop's
     for _ in range(args.warmup):
         run.selection_step()
     T = cfg.ppo.num_steps_per_env
     head = (f"{args.task} {args.bank} {args.precision}{' compiled' if args.compile else ''}"
+            f"{', compiled rewards' if args.reward_compile else ''}"
             f"{' fused' if args.fused else ''} {args.mode} K={run.K} "
             f"{args.num_envs} worlds on {torch.cuda.get_device_name()}")
     timeline = Timeline()

@@ -342,8 +342,8 @@ class GuardedReward:
 
     def _call(self, state, unstable: torch.Tensor | None, n: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         if self._graph is not None and unstable is not None and self._graph_fits(state, n):
-            try:
-                return self._account(*self._graph(*(state[k] for k in self._graph_inputs), unstable))
+            try:  # (the graph adds to the guard's sums in place, as _account does)
+                return self._components(self._run_graph(state, unstable, self._accumulators()))
             except Exception as e:  # noqa: BLE001 - the compiled graph's failure is not the reward's: run it eagerly
                 if is_capture_failure(e):
                     raise
@@ -377,11 +377,31 @@ class GuardedReward:
         clean = torch.where(finite, rows, 0.0)
         return clean, ~finite.all(), clean.mean(dim=1)
 
+    def _accumulators(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        return self.nonfinite, self.sums, self.call_count  # type: ignore[return-value]
+
+    @staticmethod
+    def _static(tensors: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, ...]:
+        """The accumulators' sizes fixed for Dynamo (static sizes: no symbols, no guards on them)."""
+        for t in tensors:
+            torch._dynamo.mark_static(t)
+        return tensors
+
+    @staticmethod
+    def _accumulate(accumulators: tuple[torch.Tensor, ...], nonfinite: torch.Tensor, means: torch.Tensor) -> None:
+        """One call's flag and means into (non-finite flag, sums, call count), in place (eager, or traced into
+        the graph, where these are its only writes)."""
+        flag, sums, count = accumulators
+        flag.bitwise_or_(nonfinite)
+        sums.add_(means)
+        count.add_(1)
+
     def _account(self, clean: torch.Tensor, nonfinite: torch.Tensor, means: torch.Tensor
                  ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:  # fmt: skip
-        self.nonfinite |= nonfinite
-        self.sums += means  # type: ignore[operator]
-        self.call_count += 1
+        self._accumulate(self._accumulators(), nonfinite, means)
+        return self._components(clean)
+
+    def _components(self, clean: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         self.last_components = dict(zip(self.names, clean[1:].unbind(0)))  # type: ignore[arg-type]
         return clean[0], self.last_components
 
@@ -395,10 +415,12 @@ class GuardedReward:
                 self._trace(state, unstable)
             elif list(state) != self._graph_keys or any(state[k] != v for k, v in self._graph_fixed.items()):
                 raise sandbox.NotTraceable("the reward state's keys or non-tensor values changed since the trace")
-            got = self._graph(*(state[k] for k in self._graph_inputs), unstable)  # type: ignore[misc]
+            with torch.inference_mode(False):  # (this call is accounted already; and ordinary tensors as the guard's
+                scratch = self._static(tuple(torch.zeros_like(a) for a in self._accumulators()))  # no recompile after)
+            clean = self._run_graph(state, unstable, scratch)
             if self._graph.error is not None:  # type: ignore[union-attr]
                 raise sandbox.NotTraceable(f"compilation failed: {self._graph.error}")  # type: ignore[union-attr]
-            differs = _graph_difference(eager, got)
+            differs = _graph_difference(eager, (clean, scratch[0].bool(), scratch[1]))
             if differs:
                 raise sandbox.NotTraceable(f"its compiled graph differs from the eager call at {n} worlds: {differs}")
         except (sandbox.RewardTimeout, sandbox.RewardMemoryError, sandbox.TamperError):
@@ -407,6 +429,13 @@ class GuardedReward:
             self._stay_eager(str(e) if isinstance(e, sandbox.NotTraceable) else f"{type(e).__name__}: {e}")
             return
         self._graph_sizes.add(n)
+
+    def _run_graph(self, state: dict, unstable: torch.Tensor, accumulators: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        """The compiled graph on the block's live views; its (1 + C, n) clean rows (it adds to ``accumulators``).
+        Without duck sizing: Dynamo would otherwise tie equal sizes and offsets of the views together (a block of
+        2048 worlds at offset 2048) and recompile at every layout that breaks the tie, up to its recompile limit."""
+        with torch.fx.experimental._config.patch(use_duck_shape=False):
+            return self._graph(*(state[k] for k in self._graph_inputs), unstable, *accumulators)  # type: ignore[misc]
 
     def _graph_fits(self, state: dict, n: int) -> bool:
         """Whether this call may run from the graph: a checked size, the traced keys, and the state's non-tensor
@@ -427,16 +456,19 @@ class GuardedReward:
         fixed = {k: v for k, v in state.items() if not isinstance(v, torch.Tensor)}
         fn, names = self.candidate.fn, self.names
 
-        def reward_and_guard(*args: torch.Tensor):
-            *tensors, unstable_ = args
+        def reward_and_guard(*args: torch.Tensor) -> torch.Tensor:
+            *tensors, unstable_, flag, sums, count = args
             given = fixed | dict(zip(inputs, tensors))
             out = fn({k: given[k] for k in keys})
             if not (isinstance(out, tuple) and len(out) == 2 and isinstance(out[1], dict) and list(out[1]) == names):
                 raise ValueError("the traced call's output is not the eager call's (reward, components)")
-            return self._rows(out[0], out[1], unstable_)
+            clean, nonfinite, means = self._rows(out[0], out[1], unstable_)
+            self._accumulate((flag, sums, count), nonfinite, means)
+            return clean
 
         self.python_calls += 1
-        graph = sandbox.trace_reward(reward_and_guard, [*(state[k] for k in inputs), unstable], self.limits, self.device)
+        example = [*(state[k] for k in inputs), unstable, *self._static(self._accumulators())]
+        graph = sandbox.trace_reward(reward_and_guard, example, self.limits, self.device, writable=3)
         # (each guard's graph has its own forward code object, so Dynamo's per-function recompile limit is its own)
         self._graph = CompiledWithFallback(graph.forward, f"reward {self.name}", dynamic=True)
         self._graph_keys, self._graph_inputs, self._graph_fixed = keys, inputs, fixed

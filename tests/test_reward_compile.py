@@ -78,13 +78,17 @@ def guards(code_or_file, device: torch.device, k: int = 1) -> list[tuple[Guarded
     return [(GuardedReward(cand, device, LIMITS), GuardedReward(cand, device, LIMITS, compile=True)) for _ in range(k)]
 
 
-def test_compiled_reward_gives_the_eager_numbers_without_its_python() -> None:
+def test_compiled_reward_gives_the_eager_numbers_without_its_python(monkeypatch) -> None:
+    # A recompilation after the check would come inside the step's capture on CUDA: here it raises, and the reward
+    # would run eagerly with a note.
+    monkeypatch.setattr(torch._dynamo.config, "error_on_recompile", True)
     pairs = guards(Path(get_task("cartpole").human_reward), torch.device("cpu"), k=2)
-    diffs = run_pair("cpu", "cartpole", pairs, [(0, [4, 4]), (15, [3, 5])], steps=30)
+    diffs = run_pair("cpu", "cartpole", pairs, [(0, [4, 4]), (10, [3, 5]), (20, [4, 4])], steps=30)
     assert max(float(d) for d in diffs) <= 1e-5
     compiled = [c for _, c in pairs]
     assert [g.compile_note for g in compiled] == [None, None]
-    # the first call (eager), its trace, one eager check at the new size; the other 27 calls ran the graph
+    # the first call (eager), its trace, one eager check at the new size; the other 27 calls ran the graph, and no
+    # layout change (other sizes, other offsets in the env's buffers) recompiled it
     assert [g.python_calls for g in compiled] == [3, 3] and [e.python_calls for e, _ in pairs] == [30, 30]
     assert [g._graph_sizes for g in compiled] == [{4, 3}, {4, 5}]
     for eager, comp in pairs:

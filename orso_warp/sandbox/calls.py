@@ -16,6 +16,7 @@ so it reads the live state, writes only its outputs, and needs no private copy.
 from __future__ import annotations
 
 import copy
+import functools
 from collections.abc import Callable
 
 import torch
@@ -104,20 +105,23 @@ class NotTraceable(Exception):
 
 
 def trace_reward(
-    fn: Callable[..., object], example_inputs: list[torch.Tensor], limits: CallLimits, device: torch.device
+    fn: Callable[..., object], example_inputs: list[torch.Tensor], limits: CallLimits, device: torch.device,
+    writable: int = 0,
 ) -> torch.fx.GraphModule:
     """``fn(*example_inputs)`` (reward code and whatever trusted code ``fn`` wraps around it) traced into one
     functional ATen graph with symbolic sizes (``make_fx``, ``tracing_mode="symbolic"``: one graph for every
     batch size), in ``call_mode`` and under ``limits``, on fresh copies of ``example_inputs``.
 
     Raises ``NotTraceable`` (with the tracer's reason) when it cannot be traced or its graph would write
-    anything but its outputs; what ``call_reward`` raises for the limits and the method tables. Branches
+    anything but its outputs and the last ``writable`` inputs (the caller's own accumulators, which its
+    trusted code updates in place); what ``call_reward`` raises for the limits and the method tables. Branches
     of ``fn``'s Python are frozen as they were taken, as in a CUDA graph capture: the caller compares the
     graph with an eager call before trusting it at a size.
     """
     from torch.func import functionalize
     from torch.fx.experimental.proxy_tensor import make_fx
 
+    _warm_tracer()
     try:
         with call_mode():
             copies = [v.clone(memory_format=torch.contiguous_format) for v in example_inputs]
@@ -134,25 +138,38 @@ def trace_reward(
     problem = usage.problem(limits)
     if problem is not None:
         raise RewardMemoryError(problem) if problem.startswith("memory") else RewardTimeout(problem)
-    problem = graph_problem(graph)
+    problem = graph_problem(graph, writable)
     if problem is not None:
         raise NotTraceable(problem)
     return graph
 
 
+@functools.cache
+def _warm_tracer() -> None:
+    """Trace a trivial function once per process, outside any reward's limits: the tracer's first use imports
+    and sets up its symbolic-shape machinery (~1.5 s on a 2-core machine), which is not the reward's time."""
+    from torch.func import functionalize
+    from torch.fx.experimental.proxy_tensor import make_fx
+
+    make_fx(functionalize(lambda x: (x * 2.0).sum(dim=1)), tracing_mode="symbolic")(torch.ones(3, 2))
+
+
 _SIZE_ARITHMETIC = ("_operator", "math", "torch.sym_float", "torch.fx.experimental.sym_node")
 
 
-def graph_problem(graph: torch.fx.GraphModule) -> str | None:
+def graph_problem(graph: torch.fx.GraphModule, writable: int = 0) -> str | None:
     """Why a traced reward graph may not run on the live state, or None: every node must be an input, a
     constant, an ATen operator that writes nothing (its schema has no mutable argument: no in-place, ``out=``
-    or ``resize_`` form), or arithmetic on sizes; so it writes only its outputs."""
+    or ``resize_`` form), or arithmetic on sizes; so it writes only its outputs. The one exception: a
+    functionalized update of one of the last ``writable`` inputs (``copy_`` into that input itself)."""
+    inputs = [n for n in graph.graph.nodes if n.op == "placeholder"]
+    own = set(inputs[len(inputs) - writable:]) if writable else set()
     for node in graph.graph.nodes:
         if node.op in ("placeholder", "output", "get_attr"):
             continue
         target = node.target
         if node.op == "call_function" and isinstance(target, torch._ops.OpOverload):
-            if target._schema.is_mutable:
+            if target._schema.is_mutable and not (target is torch.ops.aten.copy_.default and node.args[0] in own):
                 return f"its graph writes into a tensor ({target})"
             continue
         if node.op == "call_function" and getattr(target, "__module__", None) in _SIZE_ARITHMETIC:
