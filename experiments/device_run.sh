@@ -4,7 +4,7 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2|L2|M2
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2|L2|M2|N2
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
@@ -14,7 +14,8 @@
 # timing, P (TESTS_ONLY=1) and R in a second session that day; A2, B2, C2 (printed nothing; now part of E2) and
 # D2 in a third.
 # H2 (aborted: a garbage collection inside a capture), J2, I2 and a piece of E2 (K2) ran on 2026-12-22.
-# Still to run: L2 (the CUDA tests of this tree, G2's with the compiled rewards'), M2 (max-autotune alone),
+# Still to run: L2 (the compiled rewards' CUDA tests and whole loop on this tree), M2 (G2's CUDA tests),
+# N2 (max-autotune alone),
 # F2 (more ant curve seeds, compiled and eager), V's split half (ant's live split run for the replay check, ~5 min), N (humanoid
 # curves, a group of 4 candidates a call: commit the JSON after each). The others are pieces: S, T, U, X
 # (humanoid / Allegro combinations), Q (Allegro bench_sim + part M's A/B), Y (the fused rollout's CUDA tests and
@@ -362,16 +363,23 @@ G2)
     -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
   ;;
 L2)
-  # Issue 18, for the next session: the CUDA tests not yet run on this tree: compiled rewards (cart-pole, in the
-  # captured step), the fused rollout with three twins, the compiled learner, the bank and the host copy (~7 min)
+  # Issue 18, for the next session: the compiled rewards as one graph each, after 2026-12-22's calls (the guard's
+  # sums inside it, no duck sizing): their CUDA tests (cart-pole, in the captured step), then J2's whole loop
+  # again (env alone with 1, 8, 16 compiled rewards; one learner; split K = 8, 16) (~6 min)
   timeout 120 python -m pytest -q -s tests/test_reward_compile.py -k cuda -p no:logging --tb=short 2>&1 \
     | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_reward_compile.txt"
+  timeout 240 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 8 16 --modes split --compile on --reward-compile" \
+    | tee "$out/bench_reward_compile_4096.txt"
+  ;;
+M2)
+  # Issue 18, for the next session: the CUDA tests not yet run on this tree: the fused rollout with three twins,
+  # the compiled learner, the bank and the host copy (~6 min)
   fused_tests
   compiled_tests 150
   timeout 120 python -m pytest -q tests/test_batched_bank.py tests/test_host_copy.py -k "cuda and not compiled" \
     -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
   ;;
-M2)
+N2)
   # Issue 18, for the next session: the one learner with learner_compile_mode="max-autotune", alone in a call
   # (its compilation outlasted part K2's 270 s box on 2026-12-22), the compiled rewards on (~9 min)
   timeout 540 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --compile autotune --reward-compile" \
