@@ -415,8 +415,8 @@ class GuardedReward:
                 self._trace(state, unstable)
             elif list(state) != self._graph_keys or any(state[k] != v for k, v in self._graph_fixed.items()):
                 raise sandbox.NotTraceable("the reward state's keys or non-tensor values changed since the trace")
-            with torch.inference_mode(False):  # (this call is accounted already; and ordinary tensors as the guard's
-                scratch = self._static(tuple(torch.zeros_like(a) for a in self._accumulators()))  # no recompile after)
+            # (this call is accounted already; tensors of the same kind as the guard's, or the next call recompiles)
+            scratch = self._static(tuple(_zeros_of_the_same_kind(a) for a in self._accumulators()))
             clean = self._run_graph(state, unstable, scratch)
             if self._graph.error is not None:  # type: ignore[union-attr]
                 raise sandbox.NotTraceable(f"compilation failed: {self._graph.error}")  # type: ignore[union-attr]
@@ -508,6 +508,12 @@ class GuardedReward:
         if self.names is None or not vals:
             return {}
         return {} if count == 0 else {k: v / count for k, v in zip(["reward", *self.names], vals)}
+
+
+def _zeros_of_the_same_kind(t: torch.Tensor) -> torch.Tensor:
+    """Zeros like ``t``, an inference tensor exactly when ``t`` is one (Dynamo guards on the difference)."""
+    with torch.inference_mode(t.is_inference()):
+        return torch.zeros_like(t)
 
 
 def _capturing(device: torch.device) -> bool:

@@ -44,7 +44,8 @@ Defended:
   only those copies. A write into the inputs is still refused (``modified state[...] in place``).
   A compiled reward (``OrsoConfig.reward_compile``) is a traced graph of ATen operators instead
   (``calls.trace_reward``: its Python run once on fake tensors, under the same limits and checks), refused
-  if any operator in it writes: it reads the live state and writes only its outputs, without copies.
+  if any operator in it writes, but for the guard's own sums that the guard's code (traced with it) adds
+  to: it reads the live state and writes only its outputs and those sums, without copies.
 - *Behaving in validation, misbehaving in training by testing its inputs.* Validation calls a reward
   the same way (``call_reward``), on states of the run's task recorded at the run's batch sizes; on a
   CUDA run an in-process trial on the run's device follows the CPU sandbox

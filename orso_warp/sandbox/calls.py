@@ -10,7 +10,8 @@ each replay refills them from the live state.
 ``trace_reward`` is the other way to call it (``GuardedReward(..., compile=True)``): one call traced into
 a graph of ATen operators, the reward's Python run once on fake tensors under the same mode, limits and
 checks; the graph is refused if any of its operators writes (functionalized, an input write would be one),
-so it reads the live state, writes only its outputs, and needs no private copy.
+except into the caller's own accumulators, so it reads the live state, writes only its outputs (and the
+guard's sums), and needs no private copy.
 """
 
 from __future__ import annotations
