@@ -78,12 +78,13 @@ def guards(code_or_file, device: torch.device, k: int = 1) -> list[tuple[Guarded
     return [(GuardedReward(cand, device, LIMITS), GuardedReward(cand, device, LIMITS, compile=True)) for _ in range(k)]
 
 
-def test_compiled_reward_gives_the_eager_numbers_without_its_python(monkeypatch) -> None:
+def test_compiled_reward_gives_the_eager_numbers_without_its_python() -> None:
     # A recompilation after the check would come inside the step's capture on CUDA: here it raises, and the reward
     # would run eagerly with a note.
-    monkeypatch.setattr(torch._dynamo.config, "error_on_recompile", True)
+    # (config.patch, not monkeypatch: undoing a setattr on Dynamo's config module deletes the setting)
     pairs = guards(Path(get_task("cartpole").human_reward), torch.device("cpu"), k=2)
-    diffs = run_pair("cpu", "cartpole", pairs, [(0, [4, 4]), (10, [3, 5]), (20, [4, 4])], steps=30)
+    with torch._dynamo.config.patch(error_on_recompile=True):
+        diffs = run_pair("cpu", "cartpole", pairs, [(0, [4, 4]), (10, [3, 5]), (20, [4, 4])], steps=30)
     assert max(float(d) for d in diffs) <= 1e-5
     compiled = [c for _, c in pairs]
     assert [g.compile_note for g in compiled] == [None, None]
