@@ -113,6 +113,11 @@ bt() {  # bench_train.py's whole loop, N = 10 as a humanoid training runs, its r
   python experiments/bench_train.py --no-stock --steps 2 --warmup 1 --iters-per-step 0 "$@" \
     2>&1 | grep --line-buffered "|\|device\|all cases\|Error"
 }
+reward_compile_loop() {  # the whole loop at 4096 worlds with compiled rewards and learner: env alone with 1, 8, 16
+  # rewards, one learner, split K = 8, 16 (parts H2, J2, L2)
+  timeout 330 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 8 16 --modes split --compile on --reward-compile" \
+    | tee "$out/bench_reward_compile_4096.txt"
+}
 prof() {  # profile_iteration.py's CUDA-event timeline of the compiled humanoid learner, its rows only
   python experiments/profile_iteration.py --task humanoid --bank batched --precision tf32 --compile \
     --timeline-only "$@" 2>&1 | grep --line-buffered "|\|humanoid\|the env\|fell back\|update alone\|Error"
@@ -354,26 +359,10 @@ F2)
   done
   wait
   ;;
-G2)
-  # Issue 18, for the next session: the fused rollout's CUDA tests with three nudged twins (one failed on
-  # 2026-12-21 against one twin), the compiled learner's, the bank's and the host copy's CUDA tests (~6 min)
-  fused_tests
-  compiled_tests 150
-  timeout 120 python -m pytest -q tests/test_batched_bank.py tests/test_host_copy.py -k "cuda and not compiled" \
-    -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
-  ;;
-L2)
-  # Issue 18, for the next session: the compiled rewards as one graph each, after 2026-12-22's calls (the guard's
-  # sums inside it, no duck sizing): their CUDA tests (cart-pole, in the captured step), then J2's whole loop
-  # again (env alone with 1, 8, 16 compiled rewards; one learner; split K = 8, 16) (~6 min)
-  timeout 120 python -m pytest -q -s tests/test_reward_compile.py -k cuda -p no:logging --tb=short 2>&1 \
-    | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_reward_compile.txt"
-  timeout 240 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 8 16 --modes split --compile on --reward-compile" \
-    | tee "$out/bench_reward_compile_4096.txt"
-  ;;
-M2)
-  # Issue 18, for the next session: the CUDA tests not yet run on this tree: the fused rollout with three twins,
-  # the compiled learner, the bank and the host copy (~6 min)
+G2|M2)
+  # Issue 18, for the next session (M2 names it in 2026-12-22's list): the fused rollout's CUDA tests with three
+  # nudged twins (one failed on 2026-12-21 against one twin), the compiled learner's, the bank's and the host
+  # copy's CUDA tests (~6 min)
   fused_tests
   compiled_tests 150
   timeout 120 python -m pytest -q tests/test_batched_bank.py tests/test_host_copy.py -k "cuda and not compiled" \
@@ -385,14 +374,14 @@ N2)
   timeout 540 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --compile autotune --reward-compile" \
     | tee "$out/bench_autotune.txt"
   ;;
-H2)
+H2|L2)
   # Issue 18 (2026-12-22): compiled rewards (reward_compile): their CUDA test inside the captured step, then the
   # whole loop at 4096 worlds with them, the references included (env alone with 1, 8, 16 compiled rewards; one
-  # learner; split K = 8, 16), compiled learner (~6 min)
+  # learner; split K = 8, 16), compiled learner (~6 min). L2, for the next session: the same on the tree after
+  # 2026-12-22's calls (the guard's sums inside the reward graph, no duck sizing; the test on cart-pole)
   timeout 150 python -m pytest -q -s tests/test_reward_compile.py -k cuda -p no:logging --tb=short 2>&1 \
     | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_reward_compile.txt"
-  timeout 330 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 8 16 --modes split --compile on --reward-compile" \
-    | tee "$out/bench_reward_compile_4096.txt"
+  reward_compile_loop
   ;;
 J2)
   # Issue 18 (2026-12-22): H2's whole loop with compiled rewards aborted at its 8-reward case (capture
@@ -402,8 +391,7 @@ J2)
     TORCH_LOGS=recompiles timeout 120 python -X faulthandler -m pytest -q -s tests/test_reward_compile.py -k "cuda and $t" \
       -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -40 | tee -a "$out/tests_reward_compile.txt"
   done
-  timeout 330 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 8 16 --modes split --compile on --reward-compile" \
-    | tee "$out/bench_reward_compile_4096.txt"
+  reward_compile_loop
   ;;
 I2)
   # Issue 18 (2026-12-22): the same at 8192 worlds, single and split K = 8, 16 and the one learner (~8 min)

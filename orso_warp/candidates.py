@@ -413,7 +413,7 @@ class GuardedReward:
         try:
             if self._graph is None:
                 self._trace(state, unstable)
-            elif list(state) != self._graph_keys or any(state[k] != v for k, v in self._graph_fixed.items()):
+            elif not self._traced_like(state):
                 raise sandbox.NotTraceable("the reward state's keys or non-tensor values changed since the trace")
             # (this call is accounted already; tensors of the same kind as the guard's, or the next call recompiles)
             scratch = self._static(tuple(_zeros_of_the_same_kind(a) for a in self._accumulators()))
@@ -431,18 +431,17 @@ class GuardedReward:
         self._graph_sizes.add(n)
 
     def _run_graph(self, state: dict, unstable: torch.Tensor, accumulators: tuple[torch.Tensor, ...]) -> torch.Tensor:
-        """The compiled graph on the block's live views; its (1 + C, n) clean rows (it adds to ``accumulators``).
-        Without duck sizing: Dynamo would otherwise tie equal sizes and offsets of the views together (a block of
-        2048 worlds at offset 2048) and recompile at every layout that breaks the tie, up to its recompile limit."""
-        with torch.fx.experimental._config.patch(use_duck_shape=False):
-            return self._graph(*(state[k] for k in self._graph_inputs), unstable, *accumulators)  # type: ignore[misc]
+        """The compiled graph on the block's live views; its (1 + C, n) clean rows (it adds to ``accumulators``)."""
+        return self._graph(*(state[k] for k in self._graph_inputs), unstable, *accumulators)  # type: ignore[misc]
 
     def _graph_fits(self, state: dict, n: int) -> bool:
-        """Whether this call may run from the graph: a checked size, the traced keys, and the state's non-tensor
-        values as traced (the graph holds them as constants; a changed one sends the call down the eager path,
-        whose check then finds the graph stale)."""
-        return (n in self._graph_sizes and list(state) == self._graph_keys
-                and all(state[k] == v for k, v in self._graph_fixed.items()))  # fmt: skip
+        """Whether this call may run from the graph: a checked size and a state like the traced one (else the
+        call goes down the eager path, whose check then finds the graph stale)."""
+        return n in self._graph_sizes and self._traced_like(state)
+
+    def _traced_like(self, state: dict) -> bool:
+        """The traced keys, and the state's non-tensor values as traced (the graph holds them as constants)."""
+        return list(state) == self._graph_keys and all(state[k] == v for k, v in self._graph_fixed.items())
 
     def _stay_eager(self, reason: str) -> None:
         self.compile_note, self._graph = sandbox.short_reason(reason), None

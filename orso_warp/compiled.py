@@ -22,6 +22,7 @@ from collections.abc import Callable
 from typing import TypeVar
 
 import torch
+from torch.fx.experimental import _config as fx_config
 
 log = logging.getLogger(__name__)
 
@@ -30,11 +31,14 @@ F = TypeVar("F", bound=Callable)
 
 class CompiledWithFallback:
     """``fn`` through ``torch.compile(fullgraph=True, dynamic=dynamic)``; eager ``fn`` if that ever fails.
-    ``dynamic``: one compilation for every size (the reward graphs of ``sandbox.traced``, called on blocks
-    of slots whose sizes change between selection steps); the bank's functions have fixed shapes."""
+    ``dynamic``: one compilation for every size (the traced reward graphs of ``candidates.GuardedReward``,
+    called on views of blocks of slots whose sizes and offsets change between selection steps), compiled
+    without duck sizing: Dynamo would otherwise tie equal sizes and offsets of the inputs together (a block of
+    2048 worlds at offset 2048) and recompile at every call that breaks the tie, up to its recompile limit.
+    The bank's functions have fixed shapes."""
 
     def __init__(self, fn: Callable, name: str, mode: str = "default", dynamic: bool = False):
-        self.fn, self.name = fn, name
+        self.fn, self.name, self.dynamic = fn, name, dynamic
         # (max-autotune without Inductor's own CUDA graphs: the bank captures its own around these calls)
         self._compiled = torch.compile(fn, fullgraph=True, dynamic=dynamic,
                                        mode="max-autotune-no-cudagraphs" if mode == "max-autotune" else None)
@@ -45,6 +49,9 @@ class CompiledWithFallback:
         if self.error is not None:
             return self.fn(*args, **kwargs)
         try:
+            if self.dynamic:  # (the setting is read when Dynamo compiles: on a first call or a recompilation)
+                with fx_config.patch(use_duck_shape=False):
+                    return self._compiled(*args, **kwargs)
             return self._compiled(*args, **kwargs)
         except Exception as e:  # noqa: BLE001 - compilation problems of any kind fall back to the same math
             if not _is_compile_error(e):
