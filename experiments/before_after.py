@@ -37,7 +37,8 @@ def main() -> None:
     p.add_argument("--num-envs", type=int, default=4096)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--bank", default="batched", help="batched or stock (issue 18 compares the two banks' curves)")
-    p.add_argument("--precision", default="fp32", help="fp32 or tf32: the learners' matmuls (issue 18's TF32 check)")
+    p.add_argument("--precision", default="fp32", choices=("fp32", "tf32", "bf16"),
+                   help="the learners' matmuls, OrsoConfig.learner_precision (issue 18's TF32 and bf16 checks)")
     p.add_argument("--compile", action="store_true", help="learner_compile (issue 18: the torch.compile'd learner's curve)")
     p.add_argument("--stop-after-s", type=float, default=None, help="stop cleanly after this long (the curve so far is kept)")
     p.add_argument("--run-dir", required=True)

@@ -24,10 +24,14 @@ from orso_warp.orso import Orso, OrsoConfig
 from orso_warp.stacked_models import StackedActorCritic
 
 
-def _view_from_flat(name: str, shape: tuple[int, ...], seg: torch.Tensor) -> torch.Tensor:
+def _view_from_flat(self: StackedActorCritic, name: str, shape: tuple[int, ...], seg: torch.Tensor) -> torch.Tensor:
+    """``from_flat`` as a view of the stacked storage (its stored, padded shape cut back)."""
+    stored = self.stored[name]
     if name.endswith("weight") and len(shape) == 2:
-        return seg.reshape(shape[1], shape[0]).t()
-    return seg.reshape(shape)
+        return seg.view(stored)[: shape[1], : shape[0]].t()
+    if name.endswith("bias"):
+        return seg[: shape[0]]
+    return seg.view(shape)
 
 
 def size(obj: dict) -> int:
@@ -55,7 +59,7 @@ def main() -> None:
     print("| bank | file | tensors | torch.save as is | compacted (written) |\n|---|---|---|---|---|")
     for bank, views in (("stock", False), ("batched", False), ("batched", True)):
         if views:  # from_flat as before 546d49d: views into the stacked (K, P) Adam moments
-            StackedActorCritic.from_flat = staticmethod(_view_from_flat)
+            StackedActorCritic.from_flat = _view_from_flat
         with tempfile.TemporaryDirectory() as tmp:
             cfg = OrsoConfig(task="cartpole", candidates=args.candidates, selector="round_robin", bank=bank,
                              num_envs=args.num_envs, n_iters=2, budget=1.0, iters_per_step=1, device="cpu",

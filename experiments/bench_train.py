@@ -125,7 +125,7 @@ def main() -> None:
     p.add_argument("--worlds", type=int, nargs="+", default=[4096, 8192], help="worlds (per rank under torchrun)")
     p.add_argument("--ks", type=int, nargs="+", default=[1, 8, 16], help="arms; K = 1 is the one-learner case")
     p.add_argument("--modes", nargs="+", default=["single", "split"], choices=("single", "split"))
-    p.add_argument("--precisions", nargs="+", default=["tf32"], choices=("fp32", "tf32"),
+    p.add_argument("--precisions", nargs="+", default=["tf32"], choices=("fp32", "tf32", "bf16"),
                    help="learner matmul precision of the batched cases (OrsoConfig.learner_precision)")
     p.add_argument("--blocks-per-arm", type=int, nargs="+", default=[slot_storage.BLOCKS_PER_ARM],
                    help="the batched bank's blocks per arm (its matmuls' shapes: rows per block ~ N / (blocks x K))")

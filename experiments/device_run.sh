@@ -4,7 +4,7 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2|L2|M2|N2
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2|L2|M2|N2|P2|Q2|R2
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
@@ -14,9 +14,8 @@
 # timing, P (TESTS_ONLY=1) and R in a second session that day; A2, B2, C2 (printed nothing; now part of E2) and
 # D2 in a third.
 # H2 (aborted: a garbage collection inside a capture), J2, I2 and a piece of E2 (K2) ran on 2026-12-22.
-# Still to run: L2 (the compiled rewards' CUDA tests and whole loop on this tree), M2 (G2's CUDA tests),
-# N2 (max-autotune alone),
-# F2 (more ant curve seeds, compiled and eager), V's split half (ant's live split run for the replay check, ~5 min), N (humanoid
+# Written for the second session of 2026-12-22: P2 (every new CUDA test: L2's and M2's, bf16), Q2 (the whole loop,
+# TF32 and bf16 learners), R2 (ant curves: bf16, F2's seeds). Still to run besides: N2 (max-autotune alone), V's split half (ant's live split run for the replay check, ~5 min), N (humanoid
 # curves, a group of 4 candidates a call: commit the JSON after each). The others are pieces: S, T, U, X
 # (humanoid / Allegro combinations), Q (Allegro bench_sim + part M's A/B), Y (the fused rollout's CUDA tests and
 # whole-loop timing), Z (Allegro's bench_sim, then part M's A/B beside the CUDA tests of P and Y).
@@ -373,6 +372,39 @@ N2)
   # (its compilation outlasted part K2's 270 s box on 2026-12-22), the compiled rewards on (~9 min)
   timeout 540 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --compile autotune --reward-compile" \
     | tee "$out/bench_autotune.txt"
+  ;;
+P2)
+  # Issue 18 (2026-12-22, second session), the CUDA tests of this tree (~7 min): the compiled rewards' inside the
+  # captured step (part L2's), the fused rollout's with three nudged twins, the compiled learner's, then the
+  # bank's (the paired actor-critic layout; bf16 hidden layers in graphs, eager and compiled) and the host copy's
+  timeout 150 python -m pytest -q -s tests/test_reward_compile.py -k cuda -p no:logging --tb=short 2>&1 \
+    | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_reward_compile.txt"
+  fused_tests
+  compiled_tests 150
+  timeout 150 python -m pytest -q -s tests/test_batched_bank.py tests/test_host_copy.py -k "cuda and not compiled_learner" \
+    -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
+  ;;
+Q2)
+  # Issue 18 (2026-12-22, second session): the whole loop at 4096 worlds, compiled learner and rewards, TF32 and
+  # bf16 learners (the paired actor-critic layout in both), then, in what is left of the box, the one learner's
+  # timeline with its update's kernels (~9 min)
+  timeout 400 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 8 16 --modes split --compile on --reward-compile \
+    --precisions tf32 bf16" | tee "$out/bench_4096.txt"
+  left=$(( 560 - SECONDS )); [ $left -gt 60 ] && timeout $left bash -c "$(declare -f prof); prof --baseline human \
+    --iters-per-step 10 --iters 2 --update-kernels --reward-compile" | tee "$out/profile_one.txt"
+  ;;
+R2)
+  # Issue 18 (2026-12-22, second session): the ant's learning curves, seven trainings sharing the card (curves,
+  # not timings, ~8 min): bf16 compiled (seeds 0-2), TF32 compiled and TF32 eager (seeds 1-2; seed 0 of each
+  # is committed): whether bf16 learns as TF32 does, whether learner_compile can be the default
+  mkdir -p runs experiments/results/before_after
+  stop=${R_STOP:-400}
+  for seed in 0 1 2; do ba ant bf16-s$seed 200 5 $stop --compile --precision bf16 --seed $seed & done
+  for seed in 1 2; do
+    ba ant compiled-s$seed 200 5 $stop --compile --seed $seed &
+    ba ant tf32-s$seed 200 5 $stop --seed $seed &
+  done
+  wait
   ;;
 H2|L2)
   # Issue 18 (2026-12-22): compiled rewards (reward_compile): their CUDA test inside the captured step, then the

@@ -59,7 +59,7 @@ def main() -> None:
     ap.add_argument("--update-kernels", action="store_true",
                     help="also profile one update alone: its top kernels by GPU time")
     ap.add_argument("--warmup", type=int, default=3, help="selection steps before the profiled one")
-    ap.add_argument("--precision", default="tf32", choices=("fp32", "tf32"), help="OrsoConfig.learner_precision")
+    ap.add_argument("--precision", default="tf32", choices=("fp32", "tf32", "bf16"), help="OrsoConfig.learner_precision")
     ap.add_argument("--compile", action="store_true", help="OrsoConfig.learner_compile")
     ap.add_argument("--fused", action="store_true", help="OrsoConfig.fused_rollout")
     ap.add_argument("--reward-compile", action="store_true", help="OrsoConfig.reward_compile")

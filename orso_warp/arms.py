@@ -98,7 +98,8 @@ class ArmBank(ABC):
 
 @contextlib.contextmanager
 def matmul_precision(precision: str, device: torch.device | str) -> Iterator[None]:
-    """CUDA fp32 matmuls inside the block in TF32 (``"tf32"``) or full fp32 (``"fp32"``), restored after.
+    """CUDA fp32 matmuls inside the block in TF32 (``"tf32"``, and ``"bf16"``'s fp32 layers) or full fp32
+    (``"fp32"``), restored after.
 
     Scoped to the learners' calls so the physics, the rewards and the user's own code keep the process
     setting; CPU devices are left alone. A CUDA graph keeps the kernels chosen at its capture, so a
@@ -109,7 +110,7 @@ def matmul_precision(precision: str, device: torch.device | str) -> Iterator[Non
         yield
         return
     old = torch.get_float32_matmul_precision()
-    torch.set_float32_matmul_precision("high" if precision == "tf32" else "highest")
+    torch.set_float32_matmul_precision("highest" if precision == "fp32" else "high")
     try:
         yield
     finally:

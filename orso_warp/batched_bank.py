@@ -43,7 +43,8 @@ class BatchedArmBank(ArmBank):
                  max_active_arms: int | None = None, compile: bool = False, compile_mode: str = "default"):
         self.num_arms = num_arms
         self.precision = precision
-        """fp32 or tf32 matmuls (``arms.matmul_precision``), set while each graph is captured or run eagerly."""
+        """fp32 or tf32 matmuls (``arms.matmul_precision``), set while each graph is captured or run eagerly;
+        bf16: the hidden layers in bfloat16 (``StackedActorCritic.hidden_dtype``), the rest as tf32."""
         self.compile = compile
         """torch.compile the rollout's policy step and the update's minibatch and optimizer step (compiled.py)."""
         self.num_envs = N = obs.batch_size[0]
@@ -54,7 +55,8 @@ class BatchedArmBank(ArmBank):
         self.use_cuda_graphs = use_cuda_graphs and dev.type == "cuda"
         self.forced_actions: torch.Tensor | None = None
         self.permutation_fn: Callable[[int, int], torch.Tensor] | None = None
-        self.models = StackedActorCritic(num_arms, obs, num_actions, cfg, dev)
+        self.models = StackedActorCritic(num_arms, obs, num_actions, cfg, dev,
+                                         hidden_dtype=torch.bfloat16 if precision == "bf16" else torch.float32)
         self.storage = SlotRolloutStorage(num_arms, N, self.num_steps, self.models.obs_dim, self.models.shared_obs,
                                           num_actions, cfg.num_mini_batches, dev, blocks_per_arm, max_active_arms)
         self.ppo = StackedPPO(self.models, self.storage, cfg, compile=compile, compile_mode=compile_mode)
@@ -172,13 +174,12 @@ class BatchedArmBank(ArmBank):
         m, st = self.models, self.storage
         arm = st.r_arm
         P = m.pieces(m.flat.detach()[st.weight_rows(arm)])
-        v = m.mlp("critic", P, m.normalize("critic", self._in_obs["critic"][st.r_slot], arm))
+        obs_a = self._in_obs["actor"][st.r_slot]
+        obs_c = obs_a if m.shared_obs else self._in_obs["critic"][st.r_slot]
+        x = m.paired_input(m.normalize("actor", obs_a, arm), m.normalize("critic", obs_c, arm), m.one_set(P))
+        mu, v = m.forward(P, x)
         v = v.reshape(-1)[st.slot_pos] * st.owned
-        mu = None
-        if with_actor:
-            mu = m.mlp("actor", P, m.normalize("actor", self._in_obs["actor"][st.r_slot], arm))
-            mu = mu.reshape(-1, self.num_actions)[st.slot_pos]
-        return mu, v
+        return (mu.reshape(-1, self.num_actions)[st.slot_pos] if with_actor else None), v
 
     def _copy_obs(self, obs: TensorDict) -> None:
         for net in ("actor",) if self.models.shared_obs else ("actor", "critic"):
@@ -316,7 +317,8 @@ class BatchedArmBank(ArmBank):
         x = torch.cat([obs[g] for g in m.obs_groups["actor"]], dim=-1).to(self.device)
         k = torch.tensor([arm], device=self.device)
         P = m.pieces(m.flat.detach()[k])
-        return m.mlp("actor", P, m.normalize("actor", x[None], k))[0]
+        xa = m.normalize("actor", x[None], k)
+        return m.forward(P, m.paired_input(xa, xa, one_set=True))[0][0]  # (the critic's half unused)
 
 
 __all__ = ["BatchedArmBank"]

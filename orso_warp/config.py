@@ -154,11 +154,14 @@ class OrsoConfig:
     bank: Literal["stock", "batched"] = "batched"
     """batched: the K learners as one stacked computation, CUDA-graphed (batched_bank.py; equal to stock
     rsl-rl in the parity tests). stock: one unmodified rsl-rl PPO per arm (the reference)."""
-    learner_precision: Literal["fp32", "tf32"] = "tf32"
+    learner_precision: Literal["fp32", "tf32", "bf16"] = "tf32"
     """fp32 matmuls of the learners (policy inference, PPO update) on CUDA: tf32 = TensorFloat-32 tensor
     cores (10-bit mantissa products, fp32 sums), 5-25% faster whole loops; fp32 = full precision, as rsl-rl
-    runs by default (the reference). The physics and the rewards are never affected; on CPU both are fp32.
-    docs/benchmarks.md has the speed of each and the ant's learning curve with each."""
+    runs by default (the reference). On CPU both are fp32. bf16 (batched bank only, every device): the
+    MLPs' hidden layers in bfloat16 (their matmuls, activations and the activations kept for the backward:
+    half the update's memory traffic), their output layers, the losses, the parameters and Adam in fp32 (TF32
+    matmuls on CUDA). The physics and the rewards are never affected. docs/benchmarks.md has the speed of
+    each and the ant's learning curve with each."""
     learner_compile: bool = False
     """torch.compile the batched bank's policy step, PPO minibatch loss and optimizer step (``compiled.py``):
     their hundreds of small kernels fused into a few (the one-learner humanoid loop: 0.82 of the env loop
@@ -238,8 +241,10 @@ class OrsoConfig:
             bad(f"utility_gamma must be in [0, 1], got {self.utility_gamma}")
         if self.bank not in ("stock", "batched"):
             bad(f"bank must be 'stock' or 'batched', got {self.bank!r}")
-        if self.learner_precision not in ("fp32", "tf32"):
-            bad(f"learner_precision must be 'fp32' or 'tf32', got {self.learner_precision!r}")
+        if self.learner_precision not in ("fp32", "tf32", "bf16"):
+            bad(f"learner_precision must be 'fp32', 'tf32' or 'bf16', got {self.learner_precision!r}")
+        if self.learner_precision == "bf16" and self.bank != "batched":
+            bad("learner_precision='bf16' runs the batched bank's hidden layers in bfloat16: it needs bank='batched'")
         if self.learner_compile and self.bank != "batched":
             bad("learner_compile compiles the batched bank's functions: it needs bank='batched'")
         if self.learner_compile_mode not in ("default", "max-autotune"):

@@ -2,9 +2,13 @@
 
 Every arm's actor and critic parameters live in one flat tensor ``flat`` (num_arms, num_params), in
 rsl-rl's parameter order (actor then critic; Linear weights stored transposed, (in, out), for
-``bmm``). A forward pass gathers one row per *block* of samples (every block belongs to one arm) and
-runs ``baddbmm`` over all blocks at once; where one arm owns every block (ORSO's single mode, one
-learner), one row for all of them and one ``addmm`` over all rows.
+``bmm``). A row is two regions of one layout: the actor's, then the critic's, each critic parameter at
+its actor twin's offset (their MLPs have the same hidden sizes), so one view gives both nets' weights of a
+layer as a (2, in, out) pair. A forward pass gathers one row per *block* of samples (every block belongs
+to one arm) and runs one ``baddbmm`` per layer over all blocks and both nets at once; where one arm owns
+every block (ORSO's single mode, one learner), one row for all of them and a ``baddbmm`` over the two
+nets, each matrix every block's rows. Half the kernels of a net at a time: the update's matmuls and
+activations are memory-bound and short (~10 us each on an H200), so their count is much of its cost.
 
 The stored layout is padded for the GPU's matmul kernels: each piece starts at a multiple of
 ``ALIGN`` floats (so does each arm's row), and a Linear layer is stored (in, out) with both sizes
@@ -67,8 +71,12 @@ def log_prob(a: torch.Tensor, mu: torch.Tensor, std: torch.Tensor) -> torch.Tens
 class StackedActorCritic:
     """The parameters (``flat``) and normaliser buffers (``norm``) of K actor-critics, and their batched forward."""
 
-    def __init__(self, num_arms: int, obs: TensorDict, num_actions: int, cfg: PPOConfig, device: torch.device):
+    def __init__(self, num_arms: int, obs: TensorDict, num_actions: int, cfg: PPOConfig, device: torch.device,
+                 hidden_dtype: torch.dtype = torch.float32):
         self.num_arms = K = num_arms
+        self.hidden_dtype = hidden_dtype
+        """dtype of the hidden layers' matmuls and activations (bfloat16 for ``learner_precision="bf16"``);
+        the output layers (the actor's mean, the value), the parameters and everything after are fp32."""
         self.num_actions = num_actions
         self.cfg = cfg
         self.device = dev = device
@@ -79,30 +87,45 @@ class StackedActorCritic:
         self._act = resolve_nn_activation(cfg.activation)
 
         models = [self.new_models() for _ in range(K)]  # rsl-rl's own initialisation, K draws in arm order
-        self.layout: list[tuple[str, str, tuple[int, ...], int, int]] = []
-        """(net, parameter name, rsl-rl shape, offset, stored size) of every parameter, in rsl-rl's order."""
+        # The actor and the critic are MLPs of the same hidden sizes on the same inputs: each of the critic's
+        # parameters has an actor twin of its name, and both are stored with the larger stored shape of the
+        # two (the critic's 1 output padded to the actor's 24 columns), so a forward pass runs both nets as
+        # one batched matmul per layer (``forward``).
+        actor0, critic0 = (dict(m.named_parameters()) for m in models[0])
+        self.stored: dict[str, tuple[int, ...]] = {n: stored_shape(n, tuple(p.shape)) for n, p in actor0.items()}
+        """Stored shape of each parameter name (the same for the actor's and the critic's)."""
+        for name, p in critic0.items():
+            twin = self.stored.get(name)
+            own = stored_shape(name, tuple(p.shape))
+            if twin is None or len(twin) != len(own):
+                raise ValueError(f"critic parameter {name} {tuple(p.shape)} has no actor twin: the stacked models "
+                                 "need an actor and a critic MLP of the same hidden sizes")
+            self.stored[name] = tuple(max(a, b) for a, b in zip(twin, own))
+        region: dict[str, int] = {}
+        """Offset of each parameter name inside a net's region of the row."""
         off = 0
         self._chunks: list[int] = []
-        """``flat``'s row as consecutive chunks: each piece, then the gap to the next aligned offset."""
-        for net, model in zip(("actor", "critic"), models[0]):
-            for name, p in model.named_parameters():
-                size = math.prod(stored_shape(name, tuple(p.shape)))
-                self.layout.append((net, name, tuple(p.shape), off, size))
-                gap = _round_up(off + size, ALIGN) - off - size
-                self._chunks += [size, gap]
-                off += size + gap
-            if net == "actor":
-                self.num_actor_params = off
-                """Where the critic's parameters start (the actor's gradient norm is over [0, this))."""
-        self.num_params = off
-        self._linear = {
-            net: [e[1] for e in self.layout if e[0] == net and e[1].startswith("mlp.") and len(e[2]) == 2]
-            for net in ("actor", "critic")
-        }
-        self._out_dim = {net: next(e[2][0] for e in reversed(self.layout) if e[0] == net and e[1] in self._linear[net])
-                         for net in ("actor", "critic")}
-        std_entry = next(e for e in self.layout if e[1] == "distribution.std_param")
-        self.std_name, self.std_offset = f"actor.{std_entry[1]}", std_entry[3]
+        """A region as consecutive chunks: each piece, then the gap to the next aligned offset."""
+        for name in actor0:
+            size = math.prod(self.stored[name])
+            region[name] = off
+            gap = _round_up(off + size, ALIGN) - off - size
+            self._chunks += [size, gap]
+            off += size + gap
+        self.region_size = off
+        """Floats per net: a row is the actor's region, then the critic's at the same offsets."""
+        self.num_actor_params = off
+        """Where the critic's parameters start (the actor's gradient norm is over [0, this))."""
+        self.num_params = 2 * off
+        self.layout: list[tuple[str, str, tuple[int, ...], int, int]] = [
+            (net, name, tuple(p.shape), base + region[name], math.prod(self.stored[name]))
+            for net, base, params in (("actor", 0, actor0), ("critic", off, critic0)) for name, p in params.items()]
+        """(net, parameter name, rsl-rl shape, offset, stored size) of every parameter, in rsl-rl's order."""
+        self._linear = [n for n in actor0 if n.startswith("mlp.") and len(self.stored[n]) == 2]
+        """The Linear layers' weight names, input to output (both nets')."""
+        self.std_name, self.std_offset = "distribution.std_param", region["distribution.std_param"]
+        self.in_width = self.stored[self._linear[0]][0]
+        """Stored input width of the first layer (observations padded with zeros to it)."""
 
         # Written in place only: captured CUDA graphs hold these addresses.
         self.flat = torch.zeros(K, self.num_params, device=dev, requires_grad=True)
@@ -140,11 +163,10 @@ class StackedActorCritic:
         with torch.random.fork_rng(devices=devices):
             return self.new_models()
 
-    @staticmethod
-    def to_flat(name: str, t: torch.Tensor) -> torch.Tensor:
+    def to_flat(self, name: str, t: torch.Tensor) -> torch.Tensor:
         """An rsl-rl parameter (or its Adam moment) as its stored flat segment (padding zero)."""
         shape = tuple(t.shape)
-        stored = stored_shape(name, shape)
+        stored = self.stored[name]
         if stored == shape and not (name.endswith("weight") and t.dim() == 2):
             return t.reshape(-1)
         out = t.new_zeros(stored)
@@ -154,11 +176,10 @@ class StackedActorCritic:
             out[: shape[0]] = t
         return out.reshape(-1)
 
-    @staticmethod
-    def from_flat(name: str, shape: tuple[int, ...], seg: torch.Tensor) -> torch.Tensor:
+    def from_flat(self, name: str, shape: tuple[int, ...], seg: torch.Tensor) -> torch.Tensor:
         """Inverse of ``to_flat``: a tensor of its own (a view would alias the stacked storage, and
         ``torch.save`` of a view writes the whole storage it belongs to)."""
-        stored = stored_shape(name, shape)
+        stored = self.stored[name]
         if name.endswith("weight") and len(shape) == 2:
             w = seg.reshape(stored)[: shape[1], : shape[0]]
             return w.t().clone(memory_format=torch.contiguous_format)
@@ -214,43 +235,58 @@ class StackedActorCritic:
 
     # -- batched forward -------------------------------------------------------------------------------
     def pieces(self, F: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Split block-gathered parameters (blocks, num_params) into named (blocks, ...) views (stored
-        shapes: weights (blocks, in', out'), biases (blocks, 1, out'); one split, so its backward is one
-        kernel)."""
+        """Split block-gathered parameters (blocks, num_params) into named views of both nets at once, the
+        net second (stored shapes: weights (blocks, 2, in', out'), biases (blocks, 2, 1, out')); the std
+        parameter (blocks, A) is the actor's alone. One split of the (blocks, 2, region) view, so its
+        backward is one kernel."""
         out = {}
-        for (net, name, shape, _, _), piece in zip(self.layout, F.split(self._chunks, dim=1)[::2]):
-            stored = stored_shape(name, shape)
-            if name.endswith("weight") and len(shape) == 2:
-                out[f"{net}.{name}"] = piece.view(-1, *stored)
-            elif name.endswith("bias"):
-                out[f"{net}.{name}"] = piece.view(-1, 1, stored[0])
+        pairs = F.view(F.shape[0], 2, self.region_size).split(self._chunks, dim=2)[::2]
+        for name, piece in zip(self.stored, pairs):
+            stored = self.stored[name]
+            if name == self.std_name:
+                out[name] = piece[:, 0, : self.num_actions]
+            elif len(stored) == 2:
+                out[name] = piece.view(-1, 2, *stored)
             else:
-                out[f"{net}.{name}"] = piece
+                out[name] = piece.view(-1, 2, 1, stored[0])
         return out
 
-    @staticmethod
-    def pad_input(x: torch.Tensor) -> torch.Tensor:
-        """Observations (..., D) with the zero columns of the stored input width appended (the update pads
-        its minibatches once this way instead of in each minibatch's ``mlp``)."""
-        pad = _round_up(x.shape[-1], DIM_PAD) - x.shape[-1]
+    def pad_input(self, x: torch.Tensor) -> torch.Tensor:
+        """Observations (..., D) with the zero columns of the stored input width appended."""
+        pad = self.in_width - x.shape[-1]
         return torch.nn.functional.pad(x, (0, pad)) if pad else x
 
-    def mlp(self, net: str, P: dict[str, torch.Tensor], x: torch.Tensor) -> torch.Tensor:
-        """(blocks, rows, in) -> (blocks, rows, out) through ``net``'s MLP with per-block weights; with one
-        weight set for every block (``P``'s pieces of leading size 1), one matmul over all rows."""
-        layers = self._linear[net]
-        x = self.pad_input(x)  # the stored input size (module docstring): zero columns, if not padded yet
-        blocks, rows, w_in = x.shape
-        one_set = P[f"{net}.{layers[0]}"].shape[0] == 1
-        if one_set:
-            x = x.reshape(blocks * rows, w_in)
-        for i, wname in enumerate(layers):
-            w, b = P[f"{net}.{wname}"], P[f"{net}.{wname[:-6]}bias"]
-            x = torch.addmm(b[0, 0], x, w[0]) if one_set else torch.baddbmm(b, x, w)
-            if i < len(layers) - 1:
-                x = self._act(x)
-        out = self._out_dim[net]
-        return x[..., :out].reshape(blocks, rows, out)
+    @staticmethod
+    def one_set(P: dict[str, torch.Tensor]) -> bool:
+        """Whether ``P`` holds one weight set for every block (``StackedActorCritic.pieces`` of one row)."""
+        return next(iter(P.values())).shape[0] == 1
+
+    def paired_input(self, xa: torch.Tensor, xc: torch.Tensor, one_set: bool) -> torch.Tensor:
+        """Actor and critic inputs (..., blocks, rows, D), padded and stacked as ``forward`` takes them:
+        (..., 2, blocks, rows, in') for one weight set, else (..., blocks, 2, rows, in')."""
+        return torch.stack([self.pad_input(xa), self.pad_input(xc)], dim=-4 if one_set else -3)
+
+    def forward(self, P: dict[str, torch.Tensor], x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Actor mean (blocks, rows, A) and critic value (blocks, rows) from the paired input ``x``
+        (``paired_input``) with per-block weights ``P``: both nets as one batched matmul per layer, over
+        2 x blocks matrices, or over 2 (every block's rows at once) where one weight set serves every block."""
+        one_set = self.one_set(P)
+        shape = x.shape  # (2, blocks, rows, in') or (blocks, 2, rows, in')
+        h = x.reshape(2, -1, shape[-1]) if one_set else x.reshape(-1, shape[-2], shape[-1])
+        for i, wname in enumerate(self._linear):
+            w, b = P[wname], P[f"{wname[:-6]}bias"]
+            w, b = (w[0], b[0]) if one_set else (w.flatten(0, 1), b.flatten(0, 1))
+            hidden = i < len(self._linear) - 1
+            # (bf16: the output layer reads the last hidden layer in fp32, so the mean and the value are not
+            # rounded to bf16's 8 bits: 2^-8 of a mean of 1 is a KL of ~1.5e-2 over the humanoid's 21 actions at a
+            # std of 0.1, beyond the adaptive learning rate's target of 1e-2)
+            dt = self.hidden_dtype if hidden else torch.float32
+            h = torch.baddbmm(b.to(dt), h.to(dt), w.to(dt))
+            if hidden:
+                h = self._act(h)
+        h = h.view(*shape[:-1], h.shape[-1])
+        mu, v = (h[0], h[1]) if one_set else (h[:, 0], h[:, 1])
+        return mu[..., : self.num_actions], v[..., 0]
 
     def normalize(self, net: str, x: torch.Tensor, arm: torch.Tensor) -> torch.Tensor:
         """Per-arm empirical normalisation of (blocks, rows, D) with each block's arm ``arm`` (blocks,)."""

@@ -94,13 +94,11 @@ class StackedPPO:
             self._permutations(permutation_fn)
             idx, mb_mask = st.minibatch_index(self._perm)
             arms = arm.repeat(nm)
-            mb_xa = m.normalize("actor", st.obs["actor"].view(L, -1)[idx].flatten(0, 1), arms).view(*idx.shape, -1)
-            mb_xa = m.pad_input(mb_xa)
-            if m.shared_obs and not cfg.obs_normalization:
-                mb_xc = mb_xa
-            else:
-                mb_xc = m.normalize("critic", st.obs["critic"].view(L, -1)[idx].flatten(0, 1), arms).view(*idx.shape, -1)
-                mb_xc = m.pad_input(mb_xc)
+            obs_a = st.obs["actor"].view(L, -1)[idx].flatten(0, 1)
+            obs_c = obs_a if m.shared_obs else st.obs["critic"].view(L, -1)[idx].flatten(0, 1)
+            mb_x = m.paired_input(m.normalize("actor", obs_a, arms).view(*idx.shape, -1),
+                                  m.normalize("critic", obs_c, arms).view(*idx.shape, -1),
+                                  one_set=st.max_active_arms == 1)  # (padded and stacked once per update)
             mb_act, mb_mu = st.actions.view(L, -1)[idx], st.mu.view(L, -1)[idx]
             mb_v, mb_ret = st.values.view(L)[idx], st.returns.view(L)[idx]
             mb_adv, mb_logp = st.advantages.view(L)[idx], st.logp.view(L)[idx]
@@ -113,7 +111,7 @@ class StackedPPO:
         for epoch in range(cfg.num_learning_epochs):
             for i in range(nm):
                 loss, losses, kl_mean = self._minibatch_loss(
-                    m.flat, mb_xa[i], mb_xc[i], mb_act[i], mb_mu[i], mb_v[i], mb_ret[i], mb_adv[i], mb_logp[i],
+                    m.flat, mb_x[i], mb_act[i], mb_mu[i], mb_v[i], mb_ret[i], mb_adv[i], mb_logp[i],
                     mb_mask[i], in_arm, arm_rows[:, i], old_std)
                 (grad,) = torch.autograd.grad(loss, m.flat)
                 distributed.average_(grad)  # every rank holds every arm with the same slots (split mode too)
@@ -130,18 +128,17 @@ class StackedPPO:
         with torch.no_grad():
             st.step.zero_()
 
-    def minibatch_loss(self, flat: torch.Tensor, xa: torch.Tensor, xc: torch.Tensor, act: torch.Tensor,
+    def minibatch_loss(self, flat: torch.Tensor, x: torch.Tensor, act: torch.Tensor,
                        mu_old: torch.Tensor, v_old: torch.Tensor, ret: torch.Tensor, adv: torch.Tensor,
                        logp_old: torch.Tensor, mask: torch.Tensor, in_arm: torch.Tensor, rows: torch.Tensor,
                        old_std: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """One minibatch (every tensor (blocks, rows, ...); ``in_arm`` and ``rows`` as ``_arm_mean`` takes
-        them): the loss summed over active arms (to differentiate w.r.t. ``flat``), the (K, 3) value,
+        """One minibatch (every tensor (blocks, rows, ...), the observations ``x`` paired for
+        ``StackedActorCritic.forward``; ``in_arm`` and ``rows`` as ``_arm_mean`` takes them): the loss summed over active arms (to differentiate w.r.t. ``flat``), the (K, 3) value,
         surrogate and entropy losses, and each arm's mean KL to its rollout policy (K,)."""
         cfg, m, st = self.cfg, self.models, self.storage
         P = m.pieces(flat.index_select(0, st.weight_rows(st.u_arm)))  # backward: one index_add
-        mu = m.mlp("actor", P, xa)
+        mu, values = m.forward(P, x)
         std = m.std(P[m.std_name])[:, None]
-        values = m.mlp("critic", P, xc).squeeze(-1)
         with torch.no_grad():  # the adaptive learning rate's KL, from each arm's own minibatch rows
             var_ratio = (old_std / std).pow(2)
             t1 = ((mu_old - mu) / std).pow(2)

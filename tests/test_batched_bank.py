@@ -21,7 +21,7 @@ from tensordict import TensorDict
 from orso_warp.arms import PPOConfig, StockArmBank
 from orso_warp.batched_bank import BatchedArmBank
 from orso_warp.slot_storage import SlotRolloutStorage
-from orso_warp.stacked_models import ALIGN, DIM_PAD, stored_shape
+from orso_warp.stacked_models import ALIGN, DIM_PAD
 
 N, D, A = 64, 5, 3
 RTOL, ATOL = 1e-5, 1e-6
@@ -338,8 +338,10 @@ def test_stored_layout_is_aligned_and_its_padding_never_learns(one_arm):
     _, batched = _banks(3, _cfg(), max_active_arms=1 if one_arm else None)
     m = batched.models
     assert m.num_params % ALIGN == 0 and all(off % ALIGN == 0 for *_, off, _ in m.layout)
-    assert all(n % DIM_PAD == 0 for _, name, shape, *_ in m.layout if name.startswith("mlp.")
-               for n in stored_shape(name, shape))
+    assert all(n % DIM_PAD == 0 for _, name, *_ in m.layout if name.startswith("mlp.") for n in m.stored[name])
+    assert m.num_params == 2 * m.region_size and all(  # the critic's region: the actor's offsets
+        off == m.region_size + next(o for net, n, _, o, _ in m.layout if net == "actor" and n == name)
+        for net, name, _, off, _ in m.layout if net == "critic")
     actor, critic = m.export_models(0)
     assert int(m.real_mask.sum()) == sum(p.numel() for p in (*actor.parameters(), *critic.parameters()))
     pad = ~m.real_mask
@@ -409,6 +411,67 @@ def test_cuda_graphs_match_eager():
         if graphs:
             assert batched._g_update.graph is not None and batched._g_act.graph is not None
     _assert_runs_close(runs, states, rtol=1e-4, atol=1e-5)
+
+
+def _hidden_dtypes(batched: BatchedArmBank) -> list[torch.dtype]:
+    """Records the dtype of every activation the bank's MLPs apply (test hook on the models)."""
+    seen, act = [], batched.models._act
+
+    def recording(x: torch.Tensor) -> torch.Tensor:
+        seen.append(x.dtype)
+        return act(x)
+
+    batched.models._act = recording
+    return seen
+
+
+def _bf16_against_fp32(device: str = "cpu", graphs: bool = False, compile: bool = False) -> None:
+    """learner_precision="bf16": the hidden layers run in bfloat16 (every activation sees bf16), the means,
+    values, parameters and Adam stay fp32, the padding stays exactly zero; three arms on changing slots with
+    the bank's own sampling end nearer the fp32 run than a run with a 10% higher learning rate does (Adam's
+    normalised steps turn bf16's rounding into weight differences of ~4% of how far the weights moved on the
+    CPU; the learning curve is the real check, docs/benchmarks.md), with value losses within 1%."""
+    allocations = [_slices((0, 10), (10, 32), (32, 64)), _slices(None, (0, 40), (40, 64))] * 2
+    flats, runs = {}, {}
+    for label, precision, kw in (("fp32", "fp32", {}), ("bf16", "bf16", {}), ("lr+10%", "fp32", {"learning_rate": 1.1e-3})):
+        _, batched = _banks(3, _cfg(**kw), seed=0, device=device, graphs=graphs, precision=precision, compile=compile)
+        m = batched.models
+        flats["init"] = m.flat.detach().clone()
+        dtypes = [] if compile else _hidden_dtypes(batched)  # (eager: the graphs' captures record them)
+        runs[label] = _own_sampling_run(batched, allocations, seed=5)
+        flats[label] = m.flat.detach().clone()
+        if not compile:
+            assert set(dtypes) == {torch.bfloat16 if precision == "bf16" else torch.float32}
+        else:
+            assert batched.compile_errors() == {}
+        if graphs:
+            assert batched._g_update.graph is not None and batched._g_act.graph is not None
+        assert m.flat.dtype == batched.ppo.exp_avg.dtype == torch.float32
+        for t in (m.flat.detach(), batched.ppo.exp_avg, batched.ppo.exp_avg_sq):
+            assert torch.count_nonzero(t[:, ~m.real_mask]) == 0
+        P = m.pieces(m.flat.detach()[m.num_arms - 1 :])
+        x = torch.randn(1, 7, D, device=device)
+        mu, v = m.forward(P, m.paired_input(x, x, one_set=True))
+        assert mu.dtype == v.dtype == torch.float32 and mu.shape == (1, 7, A) and v.shape == (1, 7)
+
+    def distance(label: str) -> float:
+        return float((flats[label] - flats["fp32"]).norm() / (flats["fp32"] - flats["init"]).norm())
+
+    assert 0.0 < distance("bf16") < distance("lr+10%"), (distance("bf16"), distance("lr+10%"))
+    for full, half in zip(runs["fp32"], runs["bf16"]):
+        for k in full:
+            assert half[k]["value"] == pytest.approx(full[k]["value"], rel=1e-2)
+    print(f"bf16 {distance('bf16'):.3g} of the weights' movement from fp32's, lr+10% {distance('lr+10%'):.3g}")
+
+
+def test_bf16_hidden_layers_learn_as_fp32_does_and_padding_never_learns():
+    _bf16_against_fp32()
+
+
+@cuda
+@pytest.mark.parametrize("compile", [False, True])
+def test_bf16_in_cuda_graphs_learns_as_fp32_does(compile):
+    _bf16_against_fp32("cuda", graphs=True, compile=compile)
 
 
 @cuda

@@ -207,6 +207,8 @@ def test_bad_config_values(tmp_path, planted):
         ({"utility_gamma": 2.0}, "utility_gamma"),
         ({"bank": "stock", "learner_compile": True}, "learner_compile"),
         ({"bank": "stock", "fused_rollout": True}, "fused_rollout"),
+        ({"bank": "stock", "learner_precision": "bf16"}, "bf16"),
+        ({"learner_precision": "fp16"}, "learner_precision"),
     ]:
         with pytest.raises(ValueError, match=text):
             Orso(small_cfg(tmp_path, f"c{text}", candidates=str(planted), **kw))
