@@ -4,7 +4,7 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2|L2|M2|N2|P2|Q2|R2
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2|L2|M2|N2|P2|Q2|R2|S2
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
@@ -15,7 +15,8 @@
 # D2 in a third.
 # H2 (aborted: a garbage collection inside a capture), J2, I2 and a piece of E2 (K2) ran on 2026-12-22.
 # Written for the second session of 2026-12-22: P2 (every new CUDA test: L2's and M2's, bf16), Q2 (the whole loop,
-# TF32 and bf16 learners), R2 (ant curves: bf16, F2's seeds). Still to run besides: N2 (max-autotune alone), V's split half (ant's live split run for the replay check, ~5 min), N (humanoid
+# TF32 and bf16 learners), R2 (ant curves: bf16, F2's seeds);
+# S2 is P2 and R2 side by side in one call. Still to run besides: N2 (max-autotune alone), V's split half (ant's live split run for the replay check, ~5 min), N (humanoid
 # curves, a group of 4 candidates a call: commit the JSON after each). The others are pieces: S, T, U, X
 # (humanoid / Allegro combinations), Q (Allegro bench_sim + part M's A/B), Y (the fused rollout's CUDA tests and
 # whole-loop timing), Z (Allegro's bench_sim, then part M's A/B beside the CUDA tests of P and Y).
@@ -405,6 +406,15 @@ R2)
     ba ant tf32-s$seed 200 5 $stop --seed $seed &
   done
   wait
+  ;;
+S2)
+  # P2's tests beside R2's curves (neither is a timing, so they may share the card), for a session whose device
+  # time allows two calls: this, then Q2 alone on the card (~7 min). R2's files come back as one tarball
+  # (a call returns at most 8 files)
+  R_STOP=${R_STOP:-360} bash "$0" "$out/r2" R2 > "$out/r2.log" 2>&1 &
+  bash "$0" "$out" P2
+  wait
+  mv "$out/r2.log" "$out/r2/"; tar czf "$out/R2.tgz" -C "$out" r2 && rm -rf "$out/r2"
   ;;
 H2|L2)
   # Issue 18 (2026-12-22): compiled rewards (reward_compile): their CUDA test inside the captured step, then the
