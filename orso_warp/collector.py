@@ -61,8 +61,8 @@ class RolloutCollector:
         self.fused = fused
         """Fuse each rollout step of a batched bank into the env step's graphs (``OrsoEnv.step_fused``)."""
         self.per_step_metric = env.task.metric_reduction == "mean"
-        # (fields, num_arms + 1): index num_arms collects the slots no arm owns.
-        self._sums = torch.zeros(len(_FIELDS), num_arms + 1, device=env.device)
+        # (num_arms + 1, fields): row num_arms collects the slots no arm owns.
+        self._sums = torch.zeros(num_arms + 1, len(_FIELDS), device=env.device)
         self._arm_of_slot = torch.zeros(env.num_envs, dtype=torch.long, device=env.device)
         """Each slot's index into the sums (its arm, or num_arms): in place, the address the graphs read."""
         self._fused_bank: BatchedArmBank | None = None
@@ -105,23 +105,23 @@ class RolloutCollector:
         self._obs_out.update_(obs)
 
     def _add_step(self, extras: dict) -> None:
-        """This step's episode ends, lengths, per-step metrics and diverged worlds into the per-arm sums."""
-        sums, idx = self._sums, self._arm_of_slot
+        """This step's episode ends, lengths, per-step metrics and diverged worlds into the per-arm sums: the
+        fields as the columns of one (N, fields) matrix, one ``index_add_`` (one kernel, not one per field)."""
         ended = ~torch.isnan(extras["episode_metric"])  # NaN: no episode ended (or it diverged)
         unstable = extras["unstable"].float()
-        sums[0].index_add_(0, idx, torch.where(ended, extras["episode_metric"], 0.0))
-        sums[1].index_add_(0, idx, ended.float())
-        sums[2].index_add_(0, idx, torch.where(ended, extras["episode_length"].float(), 0.0))
-        if self.per_step_metric:
-            stable = 1.0 - unstable
-            sums[3].index_add_(0, idx, extras["task_metric"] * stable)
-            sums[4].index_add_(0, idx, stable)
-        sums[5].index_add_(0, idx, unstable)
+        stable = 1.0 - unstable
+        zero = torch.zeros_like(unstable)
+        fields = torch.stack([
+            torch.where(ended, extras["episode_metric"], 0.0), ended.float(),
+            torch.where(ended, extras["episode_length"].float(), 0.0),
+            extras["task_metric"] * stable if self.per_step_metric else zero,
+            stable if self.per_step_metric else zero, unstable], dim=1)
+        self._sums.index_add_(0, self._arm_of_slot, fields)
 
     def start_host_stats(self) -> None:
         """Start the copy of the iteration's per-arm sums (every rank's worlds) that ``host_stats`` reads: enqueued
         before the next rollout zeroes them, read after it is launched (``host_copy.py``)."""
-        self._host.start(distributed.all_reduce_sum_(self._sums)[:, : self.num_arms].t())
+        self._host.start(distributed.all_reduce_sum_(self._sums)[: self.num_arms])
 
     def host_stats(self) -> list[ArmIteration]:
         """The iteration's per-arm sums over every rank's worlds, on the host: one transfer."""
