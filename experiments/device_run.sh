@@ -4,7 +4,7 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2|L2|M2|N2|P2|Q2|R2|S2
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2|L2|M2|N2|P2|Q2|R2|S2|T2
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
@@ -16,7 +16,7 @@
 # H2 (aborted: a garbage collection inside a capture), J2, I2 and a piece of E2 (K2) ran on 2026-12-22.
 # Written for the second session of 2026-12-22: P2 (every new CUDA test: L2's and M2's, bf16), Q2 (the whole loop,
 # TF32 and bf16 learners), R2 (ant curves: bf16, F2's seeds);
-# S2 is P2 and R2 side by side in one call. Still to run besides: N2 (max-autotune alone), V's split half (ant's live split run for the replay check, ~5 min), N (humanoid
+# S2 is P2 and R2 side by side in one call; T2 Q2's bench then P2's main tests, for one call. Still to run besides: N2 (max-autotune alone), V's split half (ant's live split run for the replay check, ~5 min), N (humanoid
 # curves, a group of 4 candidates a call: commit the JSON after each). The others are pieces: S, T, U, X
 # (humanoid / Allegro combinations), Q (Allegro bench_sim + part M's A/B), Y (the fused rollout's CUDA tests and
 # whole-loop timing), Z (Allegro's bench_sim, then part M's A/B beside the CUDA tests of P and Y).
@@ -406,6 +406,16 @@ R2)
     ba ant tf32-s$seed 200 5 $stop --seed $seed &
   done
   wait
+  ;;
+T2)
+  # For a session with time for one call (~9 min): Q2's whole loop (TF32 and bf16 learners), then the compiled
+  # rewards' and the bank's CUDA tests (bf16 and the paired layout among them)
+  timeout 400 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 8 16 --modes split --compile on --reward-compile \
+    --precisions tf32 bf16" | tee "$out/bench_4096.txt"
+  timeout 80 python -m pytest -q -s tests/test_reward_compile.py -k cuda -p no:logging --tb=short 2>&1 \
+    | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_reward_compile.txt"
+  left=$(( 575 - SECONDS )); timeout $left python -m pytest -q -s tests/test_batched_bank.py -k "cuda and not compiled_learner" \
+    -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
   ;;
 S2)
   # P2's tests beside R2's curves (neither is a timing, so they may share the card), for a session whose device
