@@ -409,12 +409,13 @@ R2)
   ;;
 T2)
   # For a session with time for one call (~9 min): Q2's whole loop (TF32 and bf16 learners), then the compiled
-  # rewards' and the bank's CUDA tests (bf16 and the paired layout among them)
+  # rewards' and the bank's CUDA tests (bf16 and the paired layout among them) in what is left of T2_BOX seconds
   timeout 400 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 8 16 --modes split --compile on --reward-compile \
     --precisions tf32 bf16" | tee "$out/bench_4096.txt"
-  timeout 80 python -m pytest -q -s tests/test_reward_compile.py -k cuda -p no:logging --tb=short 2>&1 \
-    | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_reward_compile.txt"
-  left=$(( 575 - SECONDS )); timeout $left python -m pytest -q -s tests/test_batched_bank.py -k "cuda and not compiled_learner" \
+  left=$(( ${T2_BOX:-575} - SECONDS )); [ $left -gt 30 ] && timeout $(( left < 80 ? left : 80 )) python -m pytest -q -s \
+    tests/test_reward_compile.py -k cuda -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -30 \
+    | tee "$out/tests_reward_compile.txt"
+  left=$(( ${T2_BOX:-575} - SECONDS )); [ $left -gt 30 ] && timeout $left python -m pytest -q -s tests/test_batched_bank.py -k "cuda and not compiled_learner" \
     -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
   ;;
 S2)
