@@ -281,7 +281,9 @@ class StackedActorCritic:
             # rounded to bf16's 8 bits: 2^-8 of a mean of 1 is a KL of ~1.5e-2 over the humanoid's 21 actions at a
             # std of 0.1, beyond the adaptive learning rate's target of 1e-2)
             dt = self.hidden_dtype if hidden else torch.float32
-            h = torch.baddbmm(b.to(dt), h.to(dt), w.to(dt))
+            if dt != h.dtype or dt != w.dtype:  # (skipped for fp32: a no-op ``to`` is still a dispatched op)
+                b, h, w = b.to(dt), h.to(dt), w.to(dt)
+            h = torch.baddbmm(b, h, w)
             if hidden:
                 h = self._act(h)
         h = h.view(*shape[:-1], h.shape[-1])
