@@ -4,7 +4,7 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2|L2|M2|N2|P2|Q2|R2|S2|T2
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2|L2|M2|N2|P2|Q2|R2|S2|T2|U2
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
@@ -406,6 +406,12 @@ R2)
     ba ant tf32-s$seed 200 5 $stop --seed $seed &
   done
   wait
+  ;;
+U2)
+  # The least that says something (~4.5 min on a fresh machine): the one learner with TF32 and with bf16 hidden
+  # layers (the paired layout in both) against the env loop alone, compiled learner and reward
+  timeout ${U2_BOX:-260} bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --compile on --reward-compile \
+    --precisions tf32 bf16" | tee "$out/bench_one_4096.txt"
   ;;
 T2)
   # For a session with time for one call (~9 min): Q2's whole loop (TF32 and bf16 learners), then the compiled
