@@ -87,10 +87,10 @@ class StackedActorCritic:
         self._act = resolve_nn_activation(cfg.activation)
 
         models = [self.new_models() for _ in range(K)]  # rsl-rl's own initialisation, K draws in arm order
-        # The actor and the critic are MLPs of the same hidden sizes on the same inputs: each of the critic's
-        # parameters has an actor twin of its name, and both are stored with the larger stored shape of the
-        # two (the critic's 1 output padded to the actor's 24 columns), so a forward pass runs both nets as
-        # one batched matmul per layer (``forward``).
+        # The actor and the critic are MLPs of the same depth (PPOConfig gives both its hidden sizes): each of
+        # the critic's parameters has an actor twin of its name, and both are stored with the larger stored
+        # shape of the two (the critic's 1 output padded to the actor's 24 columns; the zero padding computes
+        # nothing), so a forward pass runs both nets as one batched matmul per layer (``forward``).
         actor0, critic0 = (dict(m.named_parameters()) for m in models[0])
         self.stored: dict[str, tuple[int, ...]] = {n: stored_shape(n, tuple(p.shape)) for n, p in actor0.items()}
         """Stored shape of each parameter name (the same for the actor's and the critic's)."""
@@ -99,7 +99,7 @@ class StackedActorCritic:
             own = stored_shape(name, tuple(p.shape))
             if twin is None or len(twin) != len(own):
                 raise ValueError(f"critic parameter {name} {tuple(p.shape)} has no actor twin: the stacked models "
-                                 "need an actor and a critic MLP of the same hidden sizes")
+                                 "need an actor and a critic MLP of the same depth")
             self.stored[name] = tuple(max(a, b) for a, b in zip(twin, own))
         region: dict[str, int] = {}
         """Offset of each parameter name inside a net's region of the row."""
