@@ -14,9 +14,12 @@
 # timing, P (TESTS_ONLY=1) and R in a second session that day; A2, B2, C2 (printed nothing; now part of E2) and
 # D2 in a third.
 # H2 (aborted: a garbage collection inside a capture), J2, I2 and a piece of E2 (K2) ran on 2026-12-22.
-# Written for the second session of 2026-12-22: P2 (every new CUDA test: L2's and M2's, bf16), Q2 (the whole loop,
-# TF32 and bf16 learners), R2 (ant curves: bf16, F2's seeds);
-# S2 is P2 and R2 side by side in one call; T2 Q2's bench then P2's main tests, for one call. Still to run besides: N2 (max-autotune alone), V's split half (ant's live split run for the replay check, ~5 min), N (humanoid
+# Written in the second session of 2026-12-22, which got no machine (every start refused), so still to run, in
+# this order for a session of 30 device minutes: Q2 (the whole loop, TF32 and bf16 learners, ~7 min) and S2 (P2's
+# CUDA tests, the compiled rewards', fused rollout's, compiled learner's, bank's with bf16, beside R2's ant
+# curves: bf16, F2's seeds; ~7 min) on one warm machine. T2 (Q2's bench, then P2's main tests) and U2 (the one
+# learner, TF32 and bf16, ~4.5 min) are for less time. Still to run besides: N2 (max-autotune alone), V's split
+# half (ant's live split run for the replay check, ~5 min), N (humanoid
 # curves, a group of 4 candidates a call: commit the JSON after each). The others are pieces: S, T, U, X
 # (humanoid / Allegro combinations), Q (Allegro bench_sim + part M's A/B), Y (the fused rollout's CUDA tests and
 # whole-loop timing), Z (Allegro's bench_sim, then part M's A/B beside the CUDA tests of P and Y).
