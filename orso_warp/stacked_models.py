@@ -114,8 +114,6 @@ class StackedActorCritic:
             off += size + gap
         self.region_size = off
         """Floats per net: a row is the actor's region, then the critic's at the same offsets."""
-        self.num_actor_params = off
-        """Where the critic's parameters start (the actor's gradient norm is over [0, this))."""
         self.num_params = 2 * off
         self.layout: list[tuple[str, str, tuple[int, ...], int, int]] = [
             (net, name, tuple(p.shape), base + region[name], math.prod(self.stored[name]))

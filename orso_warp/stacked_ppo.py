@@ -165,15 +165,15 @@ class StackedPPO:
             lo = active & (kl_mean < cfg.desired_kl / 2.0) & (kl_mean > 0.0)
             new = torch.where(hi, (lr / 1.5).clamp(min=1e-5), lr)
             lr.copy_(torch.where(lo, (lr * 1.5).clamp(max=1e-2), new))
-        self._clip_and_step(grad, self.models.num_actor_params, *ADAM_BETAS)
+        self._clip_and_step(grad, *ADAM_BETAS)
 
-    def _clip_and_step(self, grad: torch.Tensor, num_actor_params: int, b1: float, b2: float) -> None:
+    def _clip_and_step(self, grad: torch.Tensor, b1: float, b2: float) -> None:
         """Clip the actor and critic gradient norms of each arm separately, then one masked Adam step."""
         cfg, m, active = self.cfg, self.models, self.storage.arm_active
-        if cfg.max_grad_norm is not None:
-            for seg in (grad[:, :num_actor_params], grad[:, num_actor_params:]):
-                norm = torch.linalg.vector_norm(seg, 2, dim=1)
-                seg.mul_(torch.clamp(cfg.max_grad_norm / (norm + 1e-6), max=1.0)[:, None])
+        if cfg.max_grad_norm is not None:  # each row's two regions, the actor's and the critic's, at once
+            nets = grad.view(grad.shape[0], 2, m.region_size)
+            norm = torch.linalg.vector_norm(nets, 2, dim=2, keepdim=True)
+            nets.mul_(torch.clamp(cfg.max_grad_norm / (norm + 1e-6), max=1.0))
         step = self.adam_step + active.double()
         bias_correction1 = 1 - b1 ** step.clamp(min=1)
         bias_correction2 = 1 - b2 ** step.clamp(min=1)

@@ -110,7 +110,7 @@ def test_clipped_adam_step_matches_torch_per_arm():
             torch.nn.utils.clip_grad_norm_(critic.parameters(), cfg.max_grad_norm)
             opts[k].step()
         with torch.no_grad():
-            ppo._clip_and_step(grad.clone(), models.num_actor_params, *ADAM_BETAS)
+            ppo._clip_and_step(grad.clone(), *ADAM_BETAS)
     for k, (actor, critic) in enumerate(actors_critics):
         got_actor, got_critic = models.export_models(k)
         for ref, got in ((actor, got_actor), (critic, got_critic)):
