@@ -133,8 +133,9 @@ class StackedPPO:
                        logp_old: torch.Tensor, mask: torch.Tensor, in_arm: torch.Tensor, rows: torch.Tensor,
                        old_std: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """One minibatch (every tensor (blocks, rows, ...), the observations ``x`` paired for
-        ``StackedActorCritic.forward``; ``in_arm`` and ``rows`` as ``_arm_mean`` takes them): the loss summed over active arms (to differentiate w.r.t. ``flat``), the (K, 3) value,
-        surrogate and entropy losses, and each arm's mean KL to its rollout policy (K,)."""
+        ``StackedActorCritic.forward``; ``in_arm`` and ``rows`` as ``_arm_mean`` takes them): the loss summed
+        over active arms (to differentiate w.r.t. ``flat``), the (K, 3) value, surrogate and entropy losses,
+        and each arm's mean KL to its rollout policy (K,)."""
         cfg, m, st = self.cfg, self.models, self.storage
         P = m.pieces(flat.index_select(0, st.weight_rows(st.u_arm)))  # backward: one index_add
         mu, values = m.forward(P, x)

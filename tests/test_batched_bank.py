@@ -437,7 +437,8 @@ def _bf16_against_fp32(device: str = "cpu", graphs: bool = False, compile: bool 
         _, batched = _banks(3, _cfg(**kw), seed=0, device=device, graphs=graphs, precision=precision, compile=compile)
         m = batched.models
         flats["init"] = m.flat.detach().clone()
-        dtypes = [] if compile else _hidden_dtypes(batched)  # (eager: the graphs' captures record them)
+        # (not under compile, where Dynamo would trace the recording hook; under graphs the captures record)
+        dtypes = [] if compile else _hidden_dtypes(batched)
         runs[label] = _own_sampling_run(batched, allocations, seed=5)
         flats[label] = m.flat.detach().clone()
         if not compile:
