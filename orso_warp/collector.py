@@ -109,13 +109,14 @@ class RolloutCollector:
         fields as the columns of one (N, fields) matrix, one ``index_add_`` (one kernel, not one per field)."""
         ended = ~torch.isnan(extras["episode_metric"])  # NaN: no episode ended (or it diverged)
         unstable = extras["unstable"].float()
-        stable = 1.0 - unstable
-        zero = torch.zeros_like(unstable)
+        if self.per_step_metric:
+            stable = 1.0 - unstable
+            per_step = [extras["task_metric"] * stable, stable]
+        else:
+            per_step = [torch.zeros_like(unstable)] * 2
         fields = torch.stack([
             torch.where(ended, extras["episode_metric"], 0.0), ended.float(),
-            torch.where(ended, extras["episode_length"].float(), 0.0),
-            extras["task_metric"] * stable if self.per_step_metric else zero,
-            stable if self.per_step_metric else zero, unstable], dim=1)
+            torch.where(ended, extras["episode_length"].float(), 0.0), *per_step, unstable], dim=1)
         self._sums.index_add_(0, self._arm_of_slot, fields)
 
     def start_host_stats(self) -> None:

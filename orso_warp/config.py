@@ -159,9 +159,10 @@ class OrsoConfig:
     cores (10-bit mantissa products, fp32 sums), 5-25% faster whole loops; fp32 = full precision, as rsl-rl
     runs by default (the reference). On CPU both are fp32. bf16 (batched bank only, every device): the
     MLPs' hidden layers in bfloat16 (their matmuls, activations and the activations kept for the backward:
-    half the update's memory traffic), their output layers, the losses, the parameters and Adam in fp32 (TF32
-    matmuls on CUDA). The physics and the rewards are never affected. docs/benchmarks.md has the speed of
-    each and the ant's learning curve with each."""
+    half the bytes of the activations the update moves), their output layers, the losses, the parameters
+    and Adam in fp32 (TF32 matmuls on CUDA); not yet timed or checked against a learning curve on a GPU. The
+    physics and the rewards are never affected. docs/benchmarks.md has the speed of each and the ant's
+    learning curve with each."""
     learner_compile: bool = False
     """torch.compile the batched bank's policy step, PPO minibatch loss and optimizer step (``compiled.py``):
     their hundreds of small kernels fused into a few (the one-learner humanoid loop: 0.82 of the env loop
