@@ -141,12 +141,17 @@ class SlotRolloutStorage:
         ):  # fmt: skip
             dst.copy_(src)
 
+    @property
+    def one_weight_set(self) -> bool:
+        """Whether one arm holds every slot (``max_active_arms`` 1): every block then uses that arm's weights."""
+        return self.max_active_arms == 1
+
     def weight_rows(self, block_arm: torch.Tensor) -> torch.Tensor:
         """Which rows of the stacked parameters the blocks' weights come from: each block's arm
-        (``block_arm``, ``r_arm`` or ``u_arm``), or, where one arm holds every slot (``max_active_arms`` 1),
-        that arm's row once: the forward pass is then one matmul over every block's rows
-        (``StackedActorCritic.mlp``), the unused blocks' rows masked as before."""
-        return self.one_arm if self.max_active_arms == 1 else block_arm
+        (``block_arm``, ``r_arm`` or ``u_arm``), or, with ``one_weight_set``, that arm's row once: the forward
+        pass then runs every block's rows as one matrix per net (``StackedActorCritic.forward``), the unused
+        blocks' rows masked as before."""
+        return self.one_arm if self.one_weight_set else block_arm
 
     def arm_sum_slots(self, x: torch.Tensor) -> torch.Tensor:
         """Per-arm sum (K, ...) of a per-slot tensor (N, ...)."""

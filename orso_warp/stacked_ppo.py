@@ -98,7 +98,7 @@ class StackedPPO:
             obs_c = obs_a if m.shared_obs else st.obs["critic"].view(L, -1)[idx].flatten(0, 1)
             mb_x = m.paired_input(m.normalize("actor", obs_a, arms).view(*idx.shape, -1),
                                   m.normalize("critic", obs_c, arms).view(*idx.shape, -1),
-                                  one_set=st.max_active_arms == 1)  # (padded and stacked once per update)
+                                  one_set=st.one_weight_set)  # (padded and stacked once per update)
             mb_act, mb_mu = st.actions.view(L, -1)[idx], st.mu.view(L, -1)[idx]
             mb_v, mb_ret = st.values.view(L)[idx], st.returns.view(L)[idx]
             mb_adv, mb_logp = st.advantages.view(L)[idx], st.logp.view(L)[idx]
