@@ -4,7 +4,7 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2|L2|M2|N2|P2|Q2|R2|S2|T2|U2
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2|L2|M2|N2|P2|Q2|R2|S2|T2|U2|V2
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
@@ -426,6 +426,18 @@ T2)
     | tee "$out/tests_reward_compile.txt"
   left=$(( ${T2_BOX:-575} - SECONDS )); [ $left -gt 30 ] && timeout $left python -m pytest -q -s tests/test_batched_bank.py -k "cuda and not compiled_learner" \
     -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
+  ;;
+V2)
+  # Issue 18 (2026-12-22, third session): Q2's whole loop after the update's weight gradients were cut into row
+  # chunks (stacked_models.SPLIT_MATRICES; Q2 on an H100 that morning: the one TF32 learner 0.72, its update
+  # 30.8 ms, half of it in two-matrix weight-gradient matmuls), TF32 and bf16, then the one learner's timeline
+  # with its update's kernels, then the bank's and the compiled learner's CUDA tests in what is left (~9.5 min)
+  timeout 330 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 8 16 --modes split --compile on --reward-compile \
+    --precisions tf32 bf16" | tee "$out/bench_4096.txt"
+  left=$(( 440 - SECONDS )); [ $left -gt 60 ] && timeout $left bash -c "$(declare -f prof); prof --baseline human \
+    --iters-per-step 10 --iters 2 --update-kernels --reward-compile" | tee "$out/profile_one.txt"
+  left=$(( ${V2_BOX:-570} - SECONDS )); [ $left -gt 30 ] && timeout $left python -m pytest -q -s tests/test_batched_bank.py \
+    -k "cuda" -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
   ;;
 S2)
   # P2's tests beside R2's curves (neither is a timing, so they may share the card), for a session whose device

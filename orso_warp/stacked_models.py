@@ -47,6 +47,15 @@ ALIGN = 32
 """Every stored piece (and every arm's row) starts at a multiple of this many floats (128 bytes)."""
 DIM_PAD = 8
 """Linear layers are stored with their input and output sizes rounded up to a multiple of this."""
+SPLIT_MATRICES = 32
+"""``forward`` with gradients on cuts each matrix's rows into chunks until a layer's batched matmul has this
+many matrices, where it has fewer than half as many. cuBLAS's batched matmul does not split a long
+contraction, so the weight gradient of one arm's pair (2 matrices over a minibatch's 24576 rows) ran on a
+few of the card's 132 SMs: ~240 us a layer on an H100 in TF32, 22-41 us as 16 chunks each, summed; 16
+matrices of 3072 rows (split K = 8) gain nothing from chunks (``experiments/bench_weight_grad.py``,
+docs/benchmarks.md)."""
+SPLIT_MIN_ROWS = 1024
+"""No chunk of fewer rows than this (small minibatches keep one matmul per matrix)."""
 
 
 def _round_up(n: int, m: int) -> int:
@@ -264,13 +273,32 @@ class StackedActorCritic:
         (..., 2, blocks, rows, in') for one weight set, else (..., blocks, 2, rows, in')."""
         return torch.stack([self.pad_input(xa), self.pad_input(xc)], dim=-4 if one_set else -3)
 
-    def forward(self, P: dict[str, torch.Tensor], x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    @staticmethod
+    def row_splits(num_matrices: int, rows: int) -> int:
+        """Into how many row chunks ``forward`` cuts each matrix of a layer's batched matmul when a backward
+        follows (``SPLIT_MATRICES``). 1 when the batch has enough matrices or too few rows for chunks of
+        ``SPLIT_MIN_ROWS``; otherwise a power of two."""
+        if num_matrices >= SPLIT_MATRICES // 2:
+            return 1
+        s = 1 << ((SPLIT_MATRICES // num_matrices).bit_length() - 1)  # (a power of two)
+        while s > 1 and (rows % s or rows // s < SPLIT_MIN_ROWS):
+            s //= 2
+        return s
+
+    def forward(self, P: dict[str, torch.Tensor], x: torch.Tensor,
+                row_splits: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Actor mean (blocks, rows, A) and critic value (blocks, rows) from the paired input ``x``
         (``paired_input``) with per-block weights ``P``: both nets as one batched matmul per layer, over
-        2 x blocks matrices, or over 2 (every block's rows at once) where one weight set serves every block."""
+        2 x blocks matrices, or over 2 (every block's rows at once) where one weight set serves every block.
+        ``row_splits`` (default: ``row_splits``'s rule where gradients are on, else 1) cuts each matrix's rows
+        into that many chunks, every chunk with its own copy of the weights, so the backward's weight
+        gradients are that many matmuls summed (the same gradient, summed in another order)."""
         one_set = self.one_set(P)
         shape = x.shape  # (2, blocks, rows, in') or (blocks, 2, rows, in')
         h = x.reshape(2, -1, shape[-1]) if one_set else x.reshape(-1, shape[-2], shape[-1])
+        n, rows = h.shape[0], h.shape[1]
+        s = row_splits or (self.row_splits(n, rows) if torch.is_grad_enabled() else 1)
+        h = h.reshape(n * s, rows // s, shape[-1])
         for i, wname in enumerate(self._linear):
             w, b = P[wname], P[f"{wname[:-6]}bias"]
             w, b = (w[0], b[0]) if one_set else (w.flatten(0, 1), b.flatten(0, 1))
@@ -281,6 +309,9 @@ class StackedActorCritic:
             dt = self.hidden_dtype if hidden else torch.float32
             if dt != h.dtype or dt != w.dtype:  # (skipped for fp32: a no-op ``to`` is still a dispatched op)
                 b, h, w = b.to(dt), h.to(dt), w.to(dt)
+            if s > 1:  # (n, in', out') -> (n * s, in', out'): one copy forward, one sum over the s chunks backward
+                w = w.unsqueeze(1).expand(n, s, *w.shape[1:]).reshape(n * s, *w.shape[1:])
+                b = b.unsqueeze(1).expand(n, s, *b.shape[1:]).reshape(n * s, *b.shape[1:])
             h = torch.baddbmm(b, h, w)
             if hidden:
                 h = self._act(h)

@@ -21,6 +21,7 @@ from tensordict import TensorDict
 from orso_warp.arms import PPOConfig, StockArmBank
 from orso_warp.batched_bank import BatchedArmBank
 from orso_warp.slot_storage import SlotRolloutStorage
+from orso_warp import slot_storage, stacked_models
 from orso_warp.stacked_models import ALIGN, DIM_PAD
 
 N, D, A = 64, 5, 3
@@ -164,12 +165,45 @@ def _run_parity(
     return stock, batched
 
 
-def test_parity_one_arm(monkeypatch):
+def _recorded_matmuls(monkeypatch, chunked: bool, split_matrices: int = stacked_models.SPLIT_MATRICES,
+                      min_rows: int = 8) -> list[int]:
+    """The batch sizes of the ``baddbmm`` calls made with gradients on (the update's), appended to as they run.
+    With ``chunked``, the update's forward cuts its matmuls' rows into chunks at the test's small sizes
+    (``stacked_models.SPLIT_MIN_ROWS`` lowered to ``min_rows``) as it does a GPU training's 24576-row
+    minibatches, up to ``split_matrices`` matrices a matmul."""
+    sizes: list[int] = []
+    baddbmm = torch.baddbmm
+
+    def recording_baddbmm(b, h, w, *args, **kwargs):
+        if torch.is_grad_enabled():
+            sizes.append(h.shape[0])
+        return baddbmm(b, h, w, *args, **kwargs)
+
+    monkeypatch.setattr(torch, "baddbmm", recording_baddbmm)
+    if chunked:
+        monkeypatch.setattr(stacked_models, "SPLIT_MIN_ROWS", min_rows)
+        monkeypatch.setattr(stacked_models, "SPLIT_MATRICES", split_matrices)
+    return sizes
+
+
+@pytest.mark.parametrize("chunked", [False, True])
+def test_parity_one_arm(monkeypatch, chunked):
+    sizes = _recorded_matmuls(monkeypatch, chunked)
     _run_parity(1, [_slices((0, N))] * 3, monkeypatch)
+    # one arm's pair: 2 matrices of 128 rows, or each cut into 16 chunks of 8 rows (32 matrices)
+    assert set(sizes) == ({32} if chunked else {2})
 
 
-def test_parity_uneven_arms(monkeypatch):
-    stock, _ = _run_parity(3, [_slices((0, 10), (10, 32), (32, 64))] * 3, monkeypatch)
+@pytest.mark.parametrize("chunked", [False, True])
+def test_parity_uneven_arms(monkeypatch, chunked):
+    sizes = _recorded_matmuls(monkeypatch, chunked, split_matrices=64, min_rows=2)
+    if chunked:  # blocks of an even row count (22), so they can be cut in 2
+        monkeypatch.setattr(slot_storage, "BLOCKS_PER_ARM", 2)
+    stock, batched = _run_parity(3, [_slices((0, 10), (10, 32), (32, 64))] * 3, monkeypatch)
+    # the blocks' pairs: 28 matrices (enough for SPLIT_MATRICES' 32), or 16 (fewer than 64's half) each cut in 2
+    st = batched.storage
+    assert (st.num_update_blocks, st.update_block) == ((8, 22) if chunked else (14, 11))
+    assert set(sizes) == ({32} if chunked else {28})
     # the adaptive schedule actually moved the learning rates
     assert any(learner.learning_rate != 1e-3 for learner in stock.learners)
 
