@@ -5,8 +5,8 @@ rsl-rl's parameter order (actor then critic; Linear weights stored transposed, (
 ``bmm``). A row is two regions of one layout: the actor's, then the critic's, each critic parameter at
 its actor twin's offset (their MLPs have the same hidden sizes), so one view gives both nets' weights of a
 layer as a (2, in, out) pair. A forward pass gathers one row per *block* of samples (every block belongs
-to one arm) and runs one ``baddbmm`` per layer over all blocks and both nets at once; where one arm owns
-every block (ORSO's single mode, one learner), one row for all of them and a ``baddbmm`` over the two
+to one arm) and runs one ``bmm`` per layer over all blocks and both nets at once; where one arm owns
+every block (ORSO's single mode, one learner), one row for all of them and a ``bmm`` over the two
 nets, each matrix every block's rows. Half the kernels of a net at a time: the update's matmuls and
 activations are memory-bound and short (~10 us each on an H200), so their count is much of its cost.
 
@@ -312,7 +312,9 @@ class StackedActorCritic:
             if s > 1:  # (n, in', out') -> (n * s, in', out'): one copy forward, one sum over the s chunks backward
                 w = w.unsqueeze(1).expand(n, s, *w.shape[1:]).reshape(n * s, *w.shape[1:])
                 b = b.unsqueeze(1).expand(n, s, *b.shape[1:]).reshape(n * s, *b.shape[1:])
-            h = torch.baddbmm(b, h, w)
+            # (bmm, then the bias: compiled, the add fuses into the activation's kernel; ``baddbmm`` would first
+            # copy the bias into its whole output, one more pass over the layer's largest tensor)
+            h = torch.bmm(h, w) + b
             if hidden:
                 h = self._act(h)
         h = h.view(*shape[:-1], h.shape[-1])

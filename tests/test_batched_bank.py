@@ -18,10 +18,10 @@ from conftest import HostRoundTrips, assert_within_rounding_drift, nudge_one_ulp
 from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
+from orso_warp import slot_storage, stacked_models
 from orso_warp.arms import PPOConfig, StockArmBank
 from orso_warp.batched_bank import BatchedArmBank
 from orso_warp.slot_storage import SlotRolloutStorage
-from orso_warp import slot_storage, stacked_models
 from orso_warp.stacked_models import ALIGN, DIM_PAD
 
 N, D, A = 64, 5, 3
@@ -167,19 +167,19 @@ def _run_parity(
 
 def _recorded_matmuls(monkeypatch, chunked: bool, split_matrices: int = stacked_models.SPLIT_MATRICES,
                       min_rows: int = 8) -> list[int]:
-    """The batch sizes of the ``baddbmm`` calls made with gradients on (the update's), appended to as they run.
+    """The batch sizes of the ``bmm`` calls made with gradients on (the update's), appended to as they run.
     With ``chunked``, the update's forward cuts its matmuls' rows into chunks at the test's small sizes
     (``stacked_models.SPLIT_MIN_ROWS`` lowered to ``min_rows``) as it does a GPU training's 24576-row
     minibatches, up to ``split_matrices`` matrices a matmul."""
     sizes: list[int] = []
-    baddbmm = torch.baddbmm
+    bmm = torch.bmm
 
-    def recording_baddbmm(b, h, w, *args, **kwargs):
+    def recording_bmm(h, w, *args, **kwargs):
         if torch.is_grad_enabled():
             sizes.append(h.shape[0])
-        return baddbmm(b, h, w, *args, **kwargs)
+        return bmm(h, w, *args, **kwargs)
 
-    monkeypatch.setattr(torch, "baddbmm", recording_baddbmm)
+    monkeypatch.setattr(torch, "bmm", recording_bmm)
     if chunked:
         monkeypatch.setattr(stacked_models, "SPLIT_MIN_ROWS", min_rows)
         monkeypatch.setattr(stacked_models, "SPLIT_MATRICES", split_matrices)
