@@ -50,7 +50,7 @@ def main() -> None:
     wanted = dict(task=a.task, baseline="human", n_iters=a.n_iters, budget=1.0, iters_per_step=a.iters_per_step,
                   num_envs=a.num_envs, seed=a.seed, run_dir=a.run_dir, record_episodes=0, eval_episodes=0,
                   bank=a.bank, learner_precision=a.precision, progress=False, stop_after_s=a.stop_after_s,
-                  **({"learner_compile": True} if a.compile else {}))
+                  learner_compile=a.compile, reward_compile=False)  # (explicit: not the device's defaults)
     # The older tree's config lacks some fields (eval_episodes, progress): pass only what it knows.
     known = {f.name for f in dataclasses.fields(OrsoConfig)}
     t0 = time.time()

@@ -125,18 +125,21 @@ def main() -> None:
     p.add_argument("--worlds", type=int, nargs="+", default=[4096, 8192], help="worlds (per rank under torchrun)")
     p.add_argument("--ks", type=int, nargs="+", default=[1, 8, 16], help="arms; K = 1 is the one-learner case")
     p.add_argument("--modes", nargs="+", default=["single", "split"], choices=("single", "split"))
-    p.add_argument("--precisions", nargs="+", default=["tf32"], choices=("fp32", "tf32", "bf16"),
-                   help="learner matmul precision of the batched cases (OrsoConfig.learner_precision)")
+    p.add_argument("--precisions", nargs="+", default=None, choices=("fp32", "tf32", "bf16"),
+                   help="learner precision of the batched cases (OrsoConfig.learner_precision; default: the "
+                        "library's for the device, bf16 on CUDA)")
     p.add_argument("--blocks-per-arm", type=int, nargs="+", default=[slot_storage.BLOCKS_PER_ARM],
                    help="the batched bank's blocks per arm (its matmuls' shapes: rows per block ~ N / (blocks x K))")
-    p.add_argument("--compile", nargs="+", default=["off"], choices=("off", "on", "autotune"),
+    p.add_argument("--compile", nargs="+", default=None, choices=("off", "on", "autotune"),
                    help="OrsoConfig.learner_compile of the batched cases (on: torch.compile'd policy step and "
-                        "minibatch; autotune: with learner_compile_mode='max-autotune')")
+                        "minibatch; autotune: with learner_compile_mode='max-autotune'; default: the library's "
+                        "for the device, on for CUDA)")
     p.add_argument("--fused", nargs="+", default=["off"], choices=("off", "on"),
                    help="OrsoConfig.fused_rollout of the batched cases (on: the bank's rollout inside the env step's graphs)")
-    p.add_argument("--reward-compile", action="store_true",
+    p.add_argument("--reward-compile", action=argparse.BooleanOptionalAction, default=None,
                    help="OrsoConfig.reward_compile in every case, the env-alone references included (each reward "
-                        "and the guard's checks as one compiled graph)")
+                        "and the guard's checks as one compiled graph; default: the library's for the device, on "
+                        "for CUDA)")
     p.add_argument("--no-stock", action="store_true", help="skip the one-stock-learner reference case")
     p.add_argument("--steps", type=int, default=4, help="timed selection steps")
     p.add_argument("--iters-per-step", type=int, default=1,
@@ -172,6 +175,10 @@ def main() -> None:
     ppo = task_cfg.ppo  # the task's own PPO settings, as every case runs
     n_per_step = args.iters_per_step or task_cfg.steps_per_selection
     dev = "cuda" if torch.cuda.is_available() and args.device in (None, "cuda") else (args.device or "cpu")
+    defaults = OrsoConfig(task=args.task).for_device(dev)  # what a training on this device runs unless told
+    args.precisions = args.precisions or [defaults.learner_precision]
+    args.compile = args.compile or ["on" if defaults.learner_compile else "off"]
+    args.reward_compile = defaults.reward_compile if args.reward_compile is None else args.reward_compile
     card = torch.cuda.get_device_name() if dev.startswith("cuda") else "CPU"
     world = distributed.env_world_size()
     say = print if os.environ.get("RANK", "0") == "0" else (lambda *a, **k: None)  # rank 0 prints the table
@@ -214,7 +221,8 @@ def main() -> None:
             for k in (k for k in args.ks if k > 1):
                 case(f"{ENV_ALONE}, {k} rewards", k, "-", cfg(worlds, **split(k)), args.warmup)
         if not args.no_stock:
-            case("one learner", 1, "stock fp32", cfg(worlds, baseline="human", bank="stock"), args.warmup)
+            case("one learner", 1, "stock fp32", cfg(worlds, baseline="human", bank="stock", learner_precision="fp32"),
+                 args.warmup)
         for k, precision, blocks, comp, fused in itertools.product(args.ks, args.precisions, args.blocks_per_arm,
                                                                    args.compile, args.fused):
             slot_storage.BLOCKS_PER_ARM = blocks  # read when each case builds its bank

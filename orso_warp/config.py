@@ -154,22 +154,23 @@ class OrsoConfig:
     bank: Literal["stock", "batched"] = "batched"
     """batched: the K learners as one stacked computation, CUDA-graphed (batched_bank.py; equal to stock
     rsl-rl in the parity tests). stock: one unmodified rsl-rl PPO per arm (the reference)."""
-    learner_precision: Literal["fp32", "tf32", "bf16"] = "tf32"
-    """fp32 matmuls of the learners (policy inference, PPO update) on CUDA: tf32 = TensorFloat-32 tensor
-    cores (10-bit mantissa products, fp32 sums), 5-25% faster whole loops; fp32 = full precision, as rsl-rl
-    runs by default (the reference). On CPU both are fp32. bf16 (batched bank only, every device): the
-    MLPs' hidden layers in bfloat16 (their matmuls, activations and the activations kept for the backward:
-    half the bytes of the activations the update moves), their output layers, the losses, the parameters
-    and Adam in fp32 (TF32 matmuls on CUDA); not yet timed or checked against a learning curve on a GPU. The
-    physics and the rewards are never affected. docs/benchmarks.md has the speed of each and the ant's
-    learning curve with each."""
-    learner_compile: bool = False
+    learner_precision: Literal["auto", "fp32", "tf32", "bf16"] = "auto"
+    """The learners' arithmetic (policy inference, PPO update); the physics and the rewards are never affected.
+    fp32: full precision, as rsl-rl runs by default (the reference). tf32 (CUDA): TensorFloat-32 tensor cores
+    (10-bit mantissa products, fp32 sums). bf16 (batched bank only, every device): the MLPs' hidden layers in
+    bfloat16 (their matmuls, activations and the activations kept for the backward), their output layers (the
+    actor's mean, the value), the losses, the parameters and Adam in fp32 (TF32 matmuls on CUDA). auto: bf16
+    where the batched bank runs on CUDA, tf32 for the stock bank on CUDA, fp32 on the CPU (where tf32 is fp32
+    and bf16 matmuls are slow). Why bf16 is the default on CUDA: the humanoid's one learner 0.85 of the env
+    loop alone with it, 0.81 in TF32 (H100, 2026-12-22), and the ant's learning curves with it, three seeds,
+    within the spread of three TF32 seeds' (docs/benchmarks.md)."""
+    learner_compile: bool | None = None
     """torch.compile the batched bank's policy step, PPO minibatch loss and optimizer step (``compiled.py``):
     their hundreds of small kernels fused into a few (the one-learner humanoid loop: 0.82 of the env loop
     alone against 0.74 eager, H200, 2026-12-21). Falls back to eager (logged) where compilation fails; costs
-    a compilation at start-up. Batched bank only. Its CUDA tests pass and its ant learning curves follow the
-    eager ones within the spread of one seed's runs (docs/benchmarks.md); off by default while one seed of
-    one task is the evidence for its curve."""
+    a compilation at start-up (~1 min). Batched bank only. None (the default): on where the batched bank runs
+    on CUDA, off on the CPU (where compiling costs more than it saves). Its CUDA tests pass and the ant's
+    curves with it, three seeds, follow the eager ones' within their spread (docs/benchmarks.md)."""
     learner_compile_mode: Literal["default", "max-autotune"] = "default"
     """With ``learner_compile``: "max-autotune" lets Inductor time its own Triton matmul kernels against
     cuBLAS for each shape and fuse the activations into them (a longer compilation at start-up)."""
@@ -178,7 +179,7 @@ class OrsoConfig:
     step is three graph launches instead of five plus ~20 kernels from Python. The same computation in the
     same order (equal to the unfused rollout on the CPU; to rounding drift on CUDA). Batched bank only. Off
     by default: on an H100 (2026-12-21) the whole loop was no faster with it (docs/benchmarks.md)."""
-    reward_compile: bool = False
+    reward_compile: bool | None = None
     """Run each candidate's reward, with the guard's checks of its output, as one graph compiled by
     TorchInductor (``candidates.GuardedReward``): a few fused kernels per env step where the eager call is one
     kernel per torch op (humanoid's human reward: ~45 with the guard's), the cost that grows with K in split
@@ -186,9 +187,9 @@ class OrsoConfig:
     at each block size the graph is used only after it gave the eager call's numbers (to float rounding). A
     reward that cannot be traced runs eagerly (logged). Costs a compilation per candidate at start-up. On an
     H200 (2026-12-22, humanoid, 4096 worlds) the env with 8 / 16 rewards went from 0.90 / 0.81 to 0.97 / 0.94
-    of the env with one, split K = 8 / 16 from 0.72 / 0.66 to 0.77 / 0.75 of the env loop (docs/benchmarks.md).
-    Off by default until its CUDA test (tests/test_reward_compile.py) has passed on a GPU; on the CPU the
-    compilation (a C++ compiler) costs more than it saves."""
+    of the env with one, split K = 8 / 16 from 0.72 / 0.66 to 0.77 / 0.75 of the env loop (docs/benchmarks.md);
+    its CUDA tests (tests/test_reward_compile.py) pass on an H100 and an H200. None (the default): on CUDA,
+    off on the CPU (where the compilation, a C++ compiler's, costs more than it saves)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     seed: int = 0
     run_dir: str | None = None
@@ -242,8 +243,8 @@ class OrsoConfig:
             bad(f"utility_gamma must be in [0, 1], got {self.utility_gamma}")
         if self.bank not in ("stock", "batched"):
             bad(f"bank must be 'stock' or 'batched', got {self.bank!r}")
-        if self.learner_precision not in ("fp32", "tf32", "bf16"):
-            bad(f"learner_precision must be 'fp32', 'tf32' or 'bf16', got {self.learner_precision!r}")
+        if self.learner_precision not in ("auto", "fp32", "tf32", "bf16"):
+            bad(f"learner_precision must be 'auto', 'fp32', 'tf32' or 'bf16', got {self.learner_precision!r}")
         if self.learner_precision == "bf16" and self.bank != "batched":
             bad("learner_precision='bf16' runs the batched bank's hidden layers in bfloat16: it needs bank='batched'")
         if self.learner_compile and self.bank != "batched":
@@ -268,6 +269,18 @@ class OrsoConfig:
             bad(f"--generator {self.generator} (new candidate sets within a run) is not supported under torchrun yet")
         if self.generator != "none" and self.baseline != "none":
             bad(f"--generator {self.generator} makes new candidate sets; it cannot run with --baseline {self.baseline}")
+
+    def for_device(self, device: str) -> OrsoConfig:
+        """This config with the settings left to the device (``learner_precision="auto"``, ``learner_compile``
+        and ``reward_compile`` None) decided for the run's ``device`` ("cpu", "cuda:N"), so the run's folder
+        records what ran."""
+        cuda, batched = device.startswith("cuda"), self.bank == "batched"
+        precision = self.learner_precision
+        if precision == "auto":
+            precision = ("bf16" if batched else "tf32") if cuda else "fp32"
+        return replace(self, learner_precision=precision,
+                       learner_compile=cuda and batched if self.learner_compile is None else self.learner_compile,
+                       reward_compile=cuda if self.reward_compile is None else self.reward_compile)
 
     def for_task(self, task) -> OrsoConfig:
         """This config with the task's training defaults filled in: ``n_iters`` when None, and each PPO

@@ -68,12 +68,15 @@ def curve_set_folder(cfg: CurvesConfig, rd: RunDir, names: list[str] | None = No
 
 
 def orso_config(cfg: CurvesConfig, folder: Path, num_candidates: int, run_dir: str) -> OrsoConfig:
-    """The ORSO run that measures the curves: split, one block of num_envs per candidate, round robin."""
+    """The ORSO run that measures the curves: split, one block of num_envs per candidate, round robin. Its
+    learners as every committed curve file was measured (TF32, eager; eager rewards), not the device's
+    defaults: a file's groups, measured over several sessions, must share them (``MATCHING``)."""
     return OrsoConfig(task=cfg.task, candidates=str(folder), selector="round_robin", mode="split",
                       num_blocks=num_candidates, num_envs=num_candidates * cfg.num_envs, n_iters=cfg.n_iters,
                       budget=1.0, iters_per_step=1, device=cfg.device, seed=cfg.seed, run_dir=run_dir,
                       record_episodes=0, ppo=cfg.ppo, bank="batched", progress=cfg.progress,
-                      stop_after_s=cfg.stop_after_s)
+                      stop_after_s=cfg.stop_after_s, learner_precision="tf32", learner_compile=False,
+                      reward_compile=False)
 
 
 def result(run) -> dict:

@@ -46,6 +46,7 @@ from orso_warp.run_dir import RunDir, RunLock, atomic_write_json, file_identity,
 from orso_warp.run_logger import RunLogger, attach_run_log, human_normalised, logged_failure
 from orso_warp.run_state import does_not_fit, load_run_state, read_for_resume, run_state_dict, save_run
 from orso_warp.selectors import Selector, make_selector, weighted_step_utility
+from orso_warp.sim import warp_device
 from orso_warp.slots import SlotAllocator
 from orso_warp.stop import StopSignals
 from orso_warp.summary import finish_run
@@ -66,7 +67,8 @@ class Orso:
         distributed.init_from_env()  # under torchrun: join the other processes (a no-op otherwise)
         self.world_size = distributed.world_size()
         self.task = get_task(cfg.task)
-        self.cfg = cfg = cfg.for_task(self.task)
+        # (the device's defaults decided now, so the folder's config.json says what runs)
+        self.cfg = cfg = cfg.for_task(self.task).for_device(warp_device(distributed.local_device(cfg.device)))
         make_selector(cfg.selector, 1, metric_range=self.task.metric_range, **cfg.selector_args)  # name, constants
         if cfg.generator == "llm" and cfg.rounds > 1 and not resuming:
             from orso_warp.generate.llm import ChatClient, LLMError

@@ -111,6 +111,8 @@ def test_planted_cartpole_d3rb_finds_the_good_reward(tmp_path, planted, mode, ba
     # Run-folder outputs a user looks at.
     for f in ("config.json", "summary.json", "plot.png", "state.pt", "timeline.mcap"):
         assert (rd / f).is_file(), f
+    written = json.loads((rd / "config.json").read_text())  # the CPU's choice of the device-decided settings
+    assert (written["learner_precision"], written["learner_compile"], written["reward_compile"]) == ("fp32", False, False)
     assert len(list((rd / "arms").glob("*.pt"))) == 5
     assert "unstable" in history[-1] and all(a["unstable_worlds"] == 0 for a in summary["arms"])
     assert list((rd / "tb").glob("events.out.tfevents.*"))
@@ -197,6 +199,24 @@ def test_all_invalid_candidates_is_a_clear_error(tmp_path):
     for name in ("raises_always", "nan_always", "imports_os"):
         assert name in msg
     assert "os" in msg
+
+
+def test_device_decided_settings():
+    """learner_precision="auto", learner_compile and reward_compile None: the fast path where the run is on
+    CUDA (bf16 hidden layers, compiled learner and rewards with the batched bank; TF32 for stock rsl-rl),
+    fp32 and eager on the CPU; a setting given explicitly is kept on every device."""
+    def decided(device: str, **kw) -> tuple:
+        c = OrsoConfig(**kw).for_device(device)
+        return c.learner_precision, c.learner_compile, c.reward_compile
+
+    assert decided("cpu") == ("fp32", False, False)
+    assert decided("cuda:0") == ("bf16", True, True)
+    assert decided("cuda:1", bank="stock") == ("tf32", False, True)
+    assert decided("cpu", bank="stock") == ("fp32", False, False)
+    given = dict(learner_precision="tf32", learner_compile=False, reward_compile=False)
+    assert decided("cuda:0", **given) == ("tf32", False, False)
+    assert decided("cpu", learner_precision="bf16", learner_compile=True, reward_compile=True) == ("bf16", True, True)
+    OrsoConfig(bank="stock").for_device("cuda:0").validate()  # the stock bank's decided settings are valid
 
 
 def test_bad_config_values(tmp_path, planted):
