@@ -4,7 +4,7 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2|L2|M2|N2|P2|Q2|R2|S2|T2|U2|V2
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2|L2|M2|N2|P2|Q2|R2|S2|T2|U2|V2|V3
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
@@ -14,6 +14,7 @@
 # timing, P (TESTS_ONLY=1) and R in a second session that day; A2, B2, C2 (printed nothing; now part of E2) and
 # D2 in a third.
 # H2 (aborted: a garbage collection inside a capture), J2, I2 and a piece of E2 (K2) ran on 2026-12-22.
+# V2 ran in the third session of 2026-12-22 (H100); V3 is for the next one (the defaults after 4aecc31).
 # Written in the second session of 2026-12-22, which got no machine (every start refused), so still to run, in
 # this order for a session of 30 device minutes: Q2 (the whole loop, TF32 and bf16 learners, ~7 min) and S2 (P2's
 # CUDA tests, the compiled rewards', fused rollout's, compiled learner's, bank's with bf16, beside R2's ant
@@ -426,6 +427,19 @@ T2)
     | tee "$out/tests_reward_compile.txt"
   left=$(( ${T2_BOX:-575} - SECONDS )); [ $left -gt 30 ] && timeout $left python -m pytest -q -s tests/test_batched_bank.py -k "cuda and not compiled_learner" \
     -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
+  ;;
+V3)
+  # Issue 18, for the next session (~9.5 min): the whole loop with the library's defaults on CUDA (bf16 learners,
+  # compiled learner and rewards: no precision or compile flags) after 4aecc31 (each layer's bias added after a
+  # bmm, not baddbmm's copy of it), at 4096 worlds (one learner, split K = 8, 16) with the TF32 one learner
+  # beside it, then the one bf16 learner's timeline and update kernels
+  timeout 330 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 8 16 --modes split" | tee "$out/bench_4096.txt"
+  timeout $(( 400 - SECONDS )) bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --precisions tf32" \
+    | grep "one learner" | tee -a "$out/bench_4096.txt"
+  left=$(( ${V3_BOX:-560} - SECONDS )); [ $left -gt 60 ] && timeout $left python experiments/profile_iteration.py \
+    --task humanoid --bank batched --precision bf16 --compile --reward-compile --timeline-only --baseline human \
+    --iters-per-step 10 --iters 2 --update-kernels 2>&1 | grep --line-buffered "|\|humanoid\|the env\|fell back\|update alone\|Error" \
+    | tee "$out/profile_one_bf16.txt"
   ;;
 V2)
   # Issue 18 (2026-12-22, third session): Q2's whole loop after the update's weight gradients were cut into row

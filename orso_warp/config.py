@@ -161,7 +161,7 @@ class OrsoConfig:
     bfloat16 (their matmuls, activations and the activations kept for the backward), their output layers (the
     actor's mean, the value), the losses, the parameters and Adam in fp32 (TF32 matmuls on CUDA). auto: bf16
     where the batched bank runs on CUDA, tf32 for the stock bank on CUDA, fp32 on the CPU (where tf32 is fp32
-    and bf16 matmuls are slow). Why bf16 is the default on CUDA: the humanoid's one learner 0.85 of the env
+    and bf16 matmuls are slow). Why bf16 is the default on CUDA: the humanoid's one learner 0.846 of the env
     loop alone with it, 0.81 in TF32 (H100, 2026-12-22), and the ant's learning curves with it, three seeds,
     within the spread of three TF32 seeds' (docs/benchmarks.md)."""
     learner_compile: bool | None = None

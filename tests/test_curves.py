@@ -40,7 +40,7 @@ def test_curves_of_a_set_are_measured_resumably(tmp_path):
     assert set(record["curves"]) == {"fast_cart", "human", "task_metric"}
     assert record["human"] == "human" and record["sparse"] == "task_metric"
     assert record["num_envs"] == 16 and record["env_steps_per_iter"] == 16 * 8
-    assert record["learner_precision"] == "tf32"  # the default (a no-op on CPU), recorded with the curves
+    assert record["learner_precision"] == "tf32"  # curves keep their committed files' TF32 (a no-op on CPU), recorded
     for name, c in record["curves"].items():
         assert len(c["cs"]) == 5 and c["quarantined"] is None, name
         assert all(v is None or v >= 0 for v in c["cs"])  # steps upright per episode
