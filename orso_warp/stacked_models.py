@@ -285,19 +285,18 @@ class StackedActorCritic:
             s //= 2
         return s
 
-    def forward(self, P: dict[str, torch.Tensor], x: torch.Tensor,
-                row_splits: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, P: dict[str, torch.Tensor], x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Actor mean (blocks, rows, A) and critic value (blocks, rows) from the paired input ``x``
         (``paired_input``) with per-block weights ``P``: both nets as one batched matmul per layer, over
         2 x blocks matrices, or over 2 (every block's rows at once) where one weight set serves every block.
-        ``row_splits`` (default: ``row_splits``'s rule where gradients are on, else 1) cuts each matrix's rows
-        into that many chunks, every chunk with its own copy of the weights, so the backward's weight
-        gradients are that many matmuls summed (the same gradient, summed in another order)."""
+        Where gradients are on, each matrix's rows are cut into ``row_splits`` chunks, every chunk with its
+        own copy of the weights, so the backward's weight gradients are that many matmuls summed (the same
+        gradient, summed in another order)."""
         one_set = self.one_set(P)
         shape = x.shape  # (2, blocks, rows, in') or (blocks, 2, rows, in')
         h = x.reshape(2, -1, shape[-1]) if one_set else x.reshape(-1, shape[-2], shape[-1])
         n, rows = h.shape[0], h.shape[1]
-        s = row_splits or (self.row_splits(n, rows) if torch.is_grad_enabled() else 1)
+        s = self.row_splits(n, rows) if torch.is_grad_enabled() else 1
         h = h.reshape(n * s, rows // s, shape[-1])
         for i, wname in enumerate(self._linear):
             w, b = P[wname], P[f"{wname[:-6]}bias"]
