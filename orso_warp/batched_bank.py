@@ -40,7 +40,8 @@ class BatchedArmBank(ArmBank):
 
     def __init__(self, num_arms: int, obs: TensorDict, num_actions: int, cfg: PPOConfig, device: str | torch.device,
                  *, use_cuda_graphs: bool = True, blocks_per_arm: int | None = None, precision: str = "fp32",
-                 max_active_arms: int | None = None, compile: bool = False, compile_mode: str = "default"):
+                 max_active_arms: int | None = None, slot_group: int | None = None, compile: bool = False,
+                 compile_mode: str = "default"):
         self.num_arms = num_arms
         self.precision = precision
         """fp32 or tf32 matmuls (``arms.matmul_precision``), set while each graph is captured or run eagerly;
@@ -58,7 +59,8 @@ class BatchedArmBank(ArmBank):
         self.models = StackedActorCritic(num_arms, obs, num_actions, cfg, dev,
                                          hidden_dtype=torch.bfloat16 if precision == "bf16" else torch.float32)
         self.storage = SlotRolloutStorage(num_arms, N, self.num_steps, self.models.obs_dim, self.models.shared_obs,
-                                          num_actions, cfg.num_mini_batches, dev, blocks_per_arm, max_active_arms)
+                                          num_actions, cfg.num_mini_batches, dev, blocks_per_arm, max_active_arms,
+                                          slot_group)
         self.ppo = StackedPPO(self.models, self.storage, cfg, compile=compile, compile_mode=compile_mode)
         self._policy_sample = compiled(self.policy_sample, "BatchedArmBank.policy_sample", compile, compile_mode)
         self.slices: list[slice | None] = [None] * num_arms

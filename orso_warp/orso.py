@@ -164,9 +164,11 @@ class Orso:
         if cfg.bank == "batched":
             from orso_warp.batched_bank import BatchedArmBank
 
-            # single mode: one arm holds the batch at a time, so the bank's blocks need no padding
+            # single mode: one arm holds the batch at a time, so the bank's blocks need no padding; split mode:
+            # every arm holds whole blocks of worlds, so the bank's blocks, dividing them, need none either
             return BatchedArmBank(self.K, obs, self.env.num_actions, cfg.ppo, self.device,
                                   precision=cfg.learner_precision, max_active_arms=self.slots_blocks,
+                                  slot_group=self.env.num_envs // cfg.num_blocks if cfg.mode == "split" else None,
                                   compile=cfg.learner_compile, compile_mode=cfg.learner_compile_mode)
         return StockArmBank(self.K, obs, self.env.num_actions, cfg.ppo, self.device, precision=cfg.learner_precision)
 

@@ -3,7 +3,7 @@
 Buffers are (num_steps, num_envs, ...) in env-slot order, so an allocation change between selection
 steps rewrites only index buffers, never shapes (captured CUDA graphs stay valid). Slots and minibatch
 samples are laid out in fixed-size *blocks*, each belonging to one arm; the block counts are padded to
-a static maximum. Per arm, as rsl-rl 6.x's ``RolloutStorage`` and ``PPO.compute_returns``: GAE over
+a static maximum, or exact where every arm holds whole groups of slots (``slot_group``: split mode). Per arm, as rsl-rl 6.x's ``RolloutStorage`` and ``PPO.compute_returns``: GAE over
 the arm's slots, advantages normalised over the arm's whole rollout (std with Bessel correction), one
 permutation of all ``L = n*T`` samples reused by every epoch, minibatch i = positions
 ``[i*L // nm, (i+1)*L // nm)`` of it.
@@ -20,12 +20,24 @@ BLOCKS_PER_ARM = 4
 matmul. ``experiments/bench_train.py --blocks-per-arm`` times other values."""
 
 
+def _block_layout(group: int | None, target: int, exact_rows: int, padded_count: int) -> tuple[int, int]:
+    """(rows per block, blocks) of a block layout: blocks of ``target`` rows, ``padded_count`` of them (each
+    arm's rows rounded up to whole blocks, the padding that covers every allocation); or, where every arm's
+    rows are a whole number of ``group`` rows, blocks of the largest divisor of ``group`` up to ``target`` rows,
+    ``exact_rows`` / that of them, no padding, if that is no more blocks."""
+    if group is None:
+        return target, padded_count
+    rows = max(d for d in range(1, min(group, target) + 1) if group % d == 0)
+    return (rows, exact_rows // rows) if exact_rows // rows <= padded_count else (target, padded_count)
+
+
 class SlotRolloutStorage:
     """Rollout buffers (``obs``, ``actions``, ``rewards``, ... (num_steps, num_envs, ...)) and block indices."""
 
     def __init__(self, num_arms: int, num_envs: int, num_steps: int, obs_dim: dict[str, int], shared_obs: bool,
                  num_actions: int, num_mini_batches: int, device: torch.device,
-                 blocks_per_arm: int | None = None, max_active_arms: int | None = None):
+                 blocks_per_arm: int | None = None, max_active_arms: int | None = None,
+                 slot_group: int | None = None):
         K, N, T, A, nm = num_arms, num_envs, num_steps, num_actions, num_mini_batches
         m = K if max_active_arms is None else max(1, min(K, max_active_arms))
         self.max_active_arms = m
@@ -45,14 +57,24 @@ class SlotRolloutStorage:
         # Block layout: static block counts, contents rewritten by set_allocation. Each of the m arms with
         # slots rounds its rows up to whole blocks, and sum_k ceil(x_k) <= ceil(sum_k x_k) + m - 1, so m - 1
         # blocks of padding cover every allocation (none when one arm holds the batch: padded rows are
-        # computed and masked, so each one is wasted work in every pass).
+        # computed and masked, so each one is wasted work in every pass). Where every arm holds whole groups
+        # of ``slot_group`` slots (ORSO's split mode: its blocks of worlds), blocks that divide a group need
+        # no padding: split K = 16 at 4096 worlds computes 64 blocks a pass instead of 79.
+        if slot_group is not None and not (0 < slot_group <= N and N % slot_group == 0):
+            raise ValueError(f"slot_group {slot_group} does not divide num_envs {N}")
+        self.slot_group = slot_group
+        """Every allocation gives each arm a whole number of groups of this many slots (None: any number)."""
         bpa = max(1, blocks_per_arm or BLOCKS_PER_ARM)  # read here, so bench_train can set the module's value
-        self.rollout_block = max(1, math.ceil(N / (bpa * K)))
-        self.num_rollout_blocks = math.ceil(N / self.rollout_block) + m - 1
+        target = max(1, math.ceil(N / (bpa * K)))
+        self.rollout_block, self.num_rollout_blocks = _block_layout(slot_group, target, N,
+                                                                    math.ceil(N / target) + m - 1)
         mb_max = math.ceil(T * N / nm)  # the largest minibatch: one arm holding every slot
-        self.update_block = max(1, math.ceil(mb_max / (bpa * K)))
-        # the m arms' largest minibatches, ceil(T * n_k / nm) rows each, sum to at most mb_max + m - 1 rows
-        self.num_update_blocks = math.ceil((mb_max + m - 1) / self.update_block) + m - 1
+        target = max(1, math.ceil(mb_max / (bpa * K)))
+        # the m arms' largest minibatches, ceil(T * n_k / nm) rows each, sum to at most mb_max + m - 1 rows;
+        # with whole groups of slots and T x slot_group a multiple of nm, each is a whole number of those
+        mb_group = slot_group * T // nm if slot_group is not None and slot_group * T % nm == 0 else None
+        self.update_block, self.num_update_blocks = _block_layout(mb_group, target, mb_max,
+                                                                  math.ceil((mb_max + m - 1) / target) + m - 1)
         nbr, br, nbu, bu = self.num_rollout_blocks, self.rollout_block, self.num_update_blocks, self.update_block
         li = dict(dtype=torch.long, device=dev)
         self.r_arm = torch.zeros(nbr, **li)
@@ -110,6 +132,8 @@ class SlotRolloutStorage:
                 raise ValueError(f"arm {k}: bad slice {sl}")
             if (slot_arm[start : sl.stop] != K).any():
                 raise ValueError(f"arm {k}: slice {sl} overlaps another arm")
+            if self.slot_group is not None and n % self.slot_group:
+                raise ValueError(f"arm {k}: {n} slots are not whole groups of {self.slot_group} (slot_group)")
             L = n * T
             if L < nm:
                 raise ValueError(f"arm {k}: {n} slots x {T} steps is fewer than {nm} minibatches")

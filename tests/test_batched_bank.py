@@ -71,12 +71,13 @@ def _force_stock(stock: StockArmBank) -> dict:
 
 
 def _banks(num_arms: int, cfg: PPOConfig, seed: int = 0, device: str = "cpu", graphs: bool = False,
-           precision: str = "fp32", max_active_arms: int | None = None, compile: bool = False):
+           precision: str = "fp32", max_active_arms: int | None = None, compile: bool = False,
+           slot_group: int | None = None):
     torch.manual_seed(seed)
     obs = TensorDict({"policy": torch.zeros(N, D, device=device)}, batch_size=[N], device=device)
     stock = StockArmBank(num_arms, obs, A, cfg, device)
     batched = BatchedArmBank(num_arms, obs, A, cfg, device, use_cuda_graphs=graphs, precision=precision,
-                             max_active_arms=max_active_arms, compile=compile)
+                             max_active_arms=max_active_arms, slot_group=slot_group, compile=compile)
     for k in range(num_arms):
         batched.load_arm_state_dict(k, stock.arm_state_dict(k))
     return stock, batched
@@ -126,10 +127,10 @@ def _replay(perms: dict[int, torch.Tensor]):
 
 def _run_parity(
     num_arms: int, allocations: list[list[slice | None]], monkeypatch, cfg: PPOConfig | None = None, device="cpu",
-    max_active_arms: int | None = None,
+    max_active_arms: int | None = None, slot_group: int | None = None,
 ):
     cfg = cfg or _cfg()
-    stock, batched = _banks(num_arms, cfg, device=device, max_active_arms=max_active_arms)
+    stock, batched = _banks(num_arms, cfg, device=device, max_active_arms=max_active_arms, slot_group=slot_group)
     forced = _force_stock(stock)
     env = _Env(seed=1, device=device)
     obs = env.obs()
@@ -232,6 +233,22 @@ def test_parity_single_mode_blocks_without_padding(monkeypatch):
     assert split.num_rollout_blocks == st.num_rollout_blocks + 2  # three arms with slots: two blocks of padding
     with pytest.raises(ValueError, match="at most 1 at once"):
         batched.set_allocation(_slices((0, 32), (32, N), None))
+
+
+def test_parity_split_mode_blocks_without_padding(monkeypatch):
+    """ORSO's split mode hands out whole blocks of worlds (``slot_group`` slots each, here 16): the bank's
+    blocks divide them, so no block is padding (4 arms: 16 blocks a pass instead of 19 and 20), and arms
+    gaining and losing blocks of worlds still learn as stock rsl-rl."""
+    allocations = [_slices((0, 16), (16, 32), (32, 48), (48, 64)), _slices(None, (0, 32), (32, 48), (48, 64)),
+                   _slices((0, 48), None, None, (48, 64)), _slices((0, 16), (16, 32), (32, 48), (48, 64))]
+    _, batched = _run_parity(4, allocations, monkeypatch, max_active_arms=4, slot_group=16)
+    st, padded = batched.storage, SlotRolloutStorage(4, N, 8, {"actor": D, "critic": D}, True, A, 4, torch.device("cpu"))
+    assert (st.rollout_block, st.num_rollout_blocks, st.update_block, st.num_update_blocks) == (4, 16, 8, 16)
+    assert (padded.num_rollout_blocks, padded.num_update_blocks) == (19, 20)
+    with pytest.raises(ValueError, match="not whole groups of 16"):
+        batched.set_allocation(_slices((0, 24), (24, 64), None, None))
+    with pytest.raises(ValueError, match="does not divide"):
+        SlotRolloutStorage(4, N, 8, {"actor": D, "critic": D}, True, A, 4, torch.device("cpu"), slot_group=24)
 
 
 def test_block_padding_covers_every_allocation_of_m_arms():
