@@ -3,10 +3,10 @@
 Buffers are (num_steps, num_envs, ...) in env-slot order, so an allocation change between selection
 steps rewrites only index buffers, never shapes (captured CUDA graphs stay valid). Slots and minibatch
 samples are laid out in fixed-size *blocks*, each belonging to one arm; the block counts are padded to
-a static maximum, or exact where every arm holds whole groups of slots (``slot_group``: split mode). Per arm, as rsl-rl 6.x's ``RolloutStorage`` and ``PPO.compute_returns``: GAE over
-the arm's slots, advantages normalised over the arm's whole rollout (std with Bessel correction), one
-permutation of all ``L = n*T`` samples reused by every epoch, minibatch i = positions
-``[i*L // nm, (i+1)*L // nm)`` of it.
+a static maximum, or exact where every arm holds whole groups of slots (``slot_group``: split mode).
+Per arm, as rsl-rl 6.x's ``RolloutStorage`` and ``PPO.compute_returns``: GAE over the arm's slots,
+advantages normalised over the arm's whole rollout (std with Bessel correction), one permutation of all
+``L = n*T`` samples reused by every epoch, minibatch i = positions ``[i*L // nm, (i+1)*L // nm)`` of it.
 """
 
 from __future__ import annotations
