@@ -431,8 +431,9 @@ T2)
 V3)
   # Issue 18, for the next session (~9.5 min): the whole loop with the library's defaults on CUDA (bf16 learners,
   # compiled learner and rewards: no precision or compile flags) after 4aecc31 (each layer's bias added after a
-  # bmm, not baddbmm's copy of it) and split mode's blocks without padding (slot_group), at 4096 worlds (one learner, split K = 8, 16) with the TF32 one learner
-  # beside it, then the one bf16 learner's timeline and update kernels
+  # bmm, not baddbmm's copy of it) and split mode's blocks without padding (slot_group), at 4096 worlds (one
+  # learner, split K = 8, 16) with the TF32 one learner beside it, then the one bf16 learner's timeline and
+  # update kernels
   timeout 330 bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 8 16 --modes split" | tee "$out/bench_4096.txt"
   timeout $(( 400 - SECONDS )) bash -c "$(declare -f bt); bt --worlds 4096 --ks 1 --precisions tf32" \
     | grep "one learner" | tee -a "$out/bench_4096.txt"

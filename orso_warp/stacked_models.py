@@ -310,10 +310,11 @@ class StackedActorCritic:
                 b, h, w = b.to(dt), h.to(dt), w.to(dt)
             if s > 1:  # (n, in', out') -> (n * s, in', out'): one copy forward, one sum over the s chunks backward
                 w = w.unsqueeze(1).expand(n, s, *w.shape[1:]).reshape(n * s, *w.shape[1:])
-                b = b.unsqueeze(1).expand(n, s, *b.shape[1:]).reshape(n * s, *b.shape[1:])
-            # (bmm, then the bias: compiled, the add fuses into the activation's kernel; ``baddbmm`` would first
-            # copy the bias into its whole output, one more pass over the layer's largest tensor)
-            h = torch.bmm(h, w) + b
+            # (bmm, then the bias, (n, 1, out') broadcast over each matrix's chunks: compiled, the add fuses into
+            # the activation's kernel; ``baddbmm`` would first copy the bias into its whole output, one more pass
+            # over the layer's largest tensor)
+            out = w.shape[-1]
+            h = (torch.bmm(h, w).view(n, s, -1, out) + b.unsqueeze(1)).view(n * s, -1, out)
             if hidden:
                 h = self._act(h)
         h = h.view(*shape[:-1], h.shape[-1])
