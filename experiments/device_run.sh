@@ -4,7 +4,7 @@
 # versions). One part per device call (a call runs at most 10 minutes); every job is time-boxed, and
 # long ones stop cleanly at --stop-after-s and resume in the next part on the same warm machine
 # (their run folders live in runs/ there). Each part writes at most 8 files into OUT_DIR.
-# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2|L2|M2|N2|P2|Q2|R2|S2|T2|U2|V2|V3
+# Usage: bash experiments/device_run.sh OUT_DIR A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q|R|S|T|U|V|W|X|Y|Z|A2|B2|D2|E2|F2|G2|H2|I2|J2|L2|M2|N2|P2|Q2|R2|S2|T2|U2|V2|V3|W3
 # A-C ran on 2026-12-15 (docs/benchmarks.md); G then H on 2026-12-19 (D, E, F are G's and H's parts at
 # full length, for a session with more device time); I and J on 2026-12-20; K (F's ant half) after I; L
 # (block shapes, profile), M (AllegroHand's long learning check) and O (learner_compile) later that day.
@@ -14,7 +14,7 @@
 # timing, P (TESTS_ONLY=1) and R in a second session that day; A2, B2, C2 (printed nothing; now part of E2) and
 # D2 in a third.
 # H2 (aborted: a garbage collection inside a capture), J2, I2 and a piece of E2 (K2) ran on 2026-12-22.
-# V2 ran in the third session of 2026-12-22 (H100); V3 is for the next one (the defaults after 4aecc31).
+# V2 ran in the third session of 2026-12-22 (H100); V3 and W3 in the fourth (H100).
 # Written in the second session of 2026-12-22, which got no machine (every start refused), so still to run, in
 # this order for a session of 30 device minutes: Q2 (the whole loop, TF32 and bf16 learners, ~7 min) and S2 (P2's
 # CUDA tests, the compiled rewards', fused rollout's, compiled learner's, bank's with bf16, beside R2's ant
@@ -427,6 +427,18 @@ T2)
     | tee "$out/tests_reward_compile.txt"
   left=$(( ${T2_BOX:-575} - SECONDS )); [ $left -gt 30 ] && timeout $left python -m pytest -q -s tests/test_batched_bank.py -k "cuda and not compiled_learner" \
     -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -30 | tee "$out/tests_bank.txt"
+  ;;
+W3)
+  # Issue 18 (fourth session of 2026-12-22, after V3 met the 4096-world goals): the defaults at 8192 worlds (one
+  # learner, split K = 8, 16), then the bank's CUDA tests (the compiled learner's among them) and the fused
+  # rollout's alone on the card (~9.5 min)
+  timeout 300 bash -c "$(declare -f bt); bt --worlds 8192 --ks 1 8 16 --modes split" | tee "$out/bench_8192.txt"
+  left=$(( 430 - SECONDS )); [ $left -gt 60 ] && timeout $left python -m pytest -q -s tests/test_batched_bank.py \
+    tests/test_host_copy.py -k "cuda" -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -40 \
+    | tee "$out/tests_bank.txt"
+  left=$(( ${W3_BOX:-570} - SECONDS )); [ $left -gt 30 ] && timeout $left python -m pytest -q -s \
+    tests/test_fused_rollout.py -k cuda -p no:logging --tb=short 2>&1 | grep -v "Warning\|DEBUG" | tail -40 \
+    | tee "$out/tests_fused.txt"
   ;;
 V3)
   # Issue 18, for the next session (~9.5 min): the whole loop with the library's defaults on CUDA (bf16 learners,
