@@ -10,6 +10,7 @@ rates, clipping, Adam) is computed independently by each side and compared.
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import pytest
@@ -464,20 +465,25 @@ def test_cuda_graphs_match_eager():
     _assert_runs_close(runs, states, rtol=1e-4, atol=1e-5)
 
 
-def _hidden_dtypes(batched: BatchedArmBank) -> list[torch.dtype]:
-    """Records the dtype of every activation the bank's MLPs apply (test hook on the models)."""
-    seen, act = [], batched.models._act
+@contextlib.contextmanager
+def _matmul_dtypes():
+    """Records the dtype of every batched matmul's input while the block runs (``torch.bmm``, which the
+    bank's MLPs call once a layer)."""
+    seen, bmm = [], torch.bmm
 
-    def recording(x: torch.Tensor) -> torch.Tensor:
-        seen.append(x.dtype)
-        return act(x)
+    def recording(h: torch.Tensor, w: torch.Tensor, *args, **kwargs) -> torch.Tensor:
+        seen.append(h.dtype)
+        return bmm(h, w, *args, **kwargs)
 
-    batched.models._act = recording
-    return seen
+    torch.bmm = recording
+    try:
+        yield seen
+    finally:
+        torch.bmm = bmm
 
 
 def _bf16_against_fp32(device: str = "cpu", graphs: bool = False, compile: bool = False) -> None:
-    """learner_precision="bf16": the hidden layers run in bfloat16 (every activation sees bf16), the means,
+    """learner_precision="bf16": the hidden layers' matmuls run in bfloat16 (their output layers' in fp32), the means,
     values, parameters and Adam stay fp32, the padding stays exactly zero; three arms on changing slots with
     the bank's own sampling end nearer the fp32 run than a run with a 10% higher learning rate does (Adam's
     normalised steps turn bf16's rounding into weight differences of ~4% of how far the weights moved on the
@@ -489,11 +495,13 @@ def _bf16_against_fp32(device: str = "cpu", graphs: bool = False, compile: bool 
         m = batched.models
         flats["init"] = m.flat.detach().clone()
         # (not under compile, where Dynamo would trace the recording hook; under graphs the captures record)
-        dtypes = [] if compile else _hidden_dtypes(batched)
-        runs[label] = _own_sampling_run(batched, allocations, seed=5)
+        with contextlib.nullcontext([]) if compile else _matmul_dtypes() as dtypes:
+            runs[label] = _own_sampling_run(batched, allocations, seed=5)
         flats[label] = m.flat.detach().clone()
-        if not compile:
-            assert set(dtypes) == {torch.bfloat16 if precision == "bf16" else torch.float32}
+        if not compile:  # (every forward: its hidden layers' matmuls in the precision's dtype, the output's in fp32)
+            half, full = dtypes.count(torch.bfloat16), dtypes.count(torch.float32)
+            assert full > 0 and half + full == len(dtypes)
+            assert half == (len(m._linear) - 1) * full if precision == "bf16" else half == 0
         else:
             assert batched.compile_errors() == {}
         if graphs:
