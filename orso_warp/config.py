@@ -158,12 +158,13 @@ class OrsoConfig:
     """The learners' arithmetic (policy inference, PPO update); the physics and the rewards are never affected.
     fp32: full precision, as rsl-rl runs by default (the reference). tf32 (CUDA): TensorFloat-32 tensor cores
     (10-bit mantissa products, fp32 sums). bf16 (batched bank only, every device): the MLPs' hidden layers in
-    bfloat16 (their matmuls, activations and the activations kept for the backward), their output layers (the
-    actor's mean, the value), the losses, the parameters and Adam in fp32 (TF32 matmuls on CUDA). auto: bf16
-    where the batched bank runs on CUDA, tf32 for the stock bank on CUDA, fp32 on the CPU (where tf32 is fp32
-    and bf16 matmuls are slow). Why bf16 is the default on CUDA: the humanoid's one learner 0.846 of the env
-    loop alone with it, 0.81 in TF32 (H100, 2026-12-22), and the ant's learning curves with it, three seeds,
-    within the spread of three TF32 seeds' (docs/benchmarks.md)."""
+    bfloat16 (their matmuls' inputs and weights; each product gets its fp32 bias and its activation in fp32),
+    their output layers (the actor's mean, the value), the losses, the parameters and Adam in fp32 (TF32
+    matmuls on CUDA). auto: bf16 where the batched bank runs on CUDA, tf32 for the stock bank on CUDA, fp32 on
+    the CPU (where tf32 is fp32 and bf16 matmuls are slow). Why bf16 is the default on CUDA: the humanoid's one
+    learner 0.86 of the env loop alone with it on an H100 and an H200, 0.83 in TF32 (H100; 4096 worlds,
+    2026-12-22), and the ant's learning curves with it, three seeds, within the spread of three TF32 seeds'
+    (docs/benchmarks.md)."""
     learner_compile: bool | None = None
     """torch.compile the batched bank's policy step, PPO minibatch loss and optimizer step (``compiled.py``):
     their hundreds of small kernels fused into a few (the one-learner humanoid loop: 0.82 of the env loop

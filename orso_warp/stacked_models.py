@@ -72,6 +72,20 @@ def stored_shape(name: str, shape: tuple[int, ...]) -> tuple[int, ...]:
     return shape
 
 
+def affine(h: torch.Tensor, w: torch.Tensor, b: torch.Tensor, n: int, s: int) -> torch.Tensor:
+    """One layer's ``h @ w + b`` over n matrices of s row chunks each: h (n * s, rows, in'), w (n * s, in', out')
+    in the layer's dtype, b (n, 1, out') in fp32, broadcast over each matrix's chunks; the result in fp32.
+
+    A ``bmm``, then the bias: compiled, the add fuses into the activation's kernel, where ``baddbmm`` would first
+    copy the bias into its whole output, one more pass over the layer's largest tensor. A bf16 product gets the
+    fp32 bias in fp32, as ``baddbmm``'s epilogue adds it: the bf16 product plus a bias rounded to bf16, rounded
+    again, moved a compiled bf16 learner's weights 0.12 of their movement away from an fp32 learner's, beyond a
+    10% higher learning rate's 0.11 (0.07 with ``baddbmm``, 0.09 this way; H100, docs/benchmarks.md)."""
+    out = w.shape[-1]
+    p = torch.bmm(h, w).view(n, s, -1, out)
+    return ((p if p.dtype == b.dtype else p.to(b.dtype)) + b.unsqueeze(1)).view(n * s, -1, out)
+
+
 def log_prob(a: torch.Tensor, mu: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
     """torch.distributions.Normal.log_prob summed over the last dim."""
     return (-((a - mu) ** 2) / (2 * std**2) - std.log() - LOG_SQRT_2PI).sum(-1)
@@ -311,15 +325,7 @@ class StackedActorCritic:
                 h, w = h.to(dt), w.to(dt)
             if s > 1:  # (n, in', out') -> (n * s, in', out'): one copy forward, one sum over the s chunks backward
                 w = w.unsqueeze(1).expand(n, s, *w.shape[1:]).reshape(n * s, *w.shape[1:])
-            # (bmm, then the bias, (n, 1, out') broadcast over each matrix's chunks: compiled, the add fuses into
-            # the activation's kernel; ``baddbmm`` would first copy the bias into its whole output, one more pass
-            # over the layer's largest tensor. The add and the activation run in fp32 with the fp32 bias, as
-            # ``baddbmm``'s epilogue adds in fp32: bf16's product plus a bf16 bias, rounded again, moved a bf16
-            # learner's weights 0.12 of their movement from fp32's on an H100, 0.07 with ``baddbmm``, 0.09 so)
-            out = w.shape[-1]
-            h = torch.bmm(h, w).view(n, s, -1, out)
-            h = (h if h.dtype == b.dtype else h.to(b.dtype)) + b.unsqueeze(1)
-            h = h.view(n * s, -1, out)
+            h = affine(h, w, b, n, s)
             if hidden:
                 h = self._act(h)
         h = h.view(*shape[:-1], h.shape[-1])
