@@ -76,11 +76,12 @@ def affine(h: torch.Tensor, w: torch.Tensor, b: torch.Tensor, n: int, s: int) ->
     """One layer's ``h @ w + b`` over n matrices of s row chunks each: h (n * s, rows, in'), w (n * s, in', out')
     in the layer's dtype, b (n, 1, out') in fp32, broadcast over each matrix's chunks; the result in fp32.
 
-    A ``bmm``, then the bias: compiled, the add fuses into the activation's kernel, where ``baddbmm`` would first
-    copy the bias into its whole output, one more pass over the layer's largest tensor. A bf16 product gets the
-    fp32 bias in fp32, as ``baddbmm``'s epilogue adds it: the bf16 product plus a bias rounded to bf16, rounded
-    again, moved a compiled bf16 learner's weights 0.12 of their movement away from an fp32 learner's, beyond a
-    10% higher learning rate's 0.11 (0.07 with ``baddbmm``, 0.09 this way; H100, docs/benchmarks.md)."""
+    A ``bmm``, then the bias: compiled, Inductor fuses the add into the activation's kernel (fused ``add_elu``
+    kernels in the update's profile, docs/benchmarks.md), where ``baddbmm`` would first copy the bias into its
+    whole output, one more pass over the layer's largest tensor. A bf16 product gets the fp32 bias in fp32, as
+    ``baddbmm``'s epilogue adds it: the bf16 product plus a bias rounded to bf16, rounded again, moved a compiled
+    bf16 learner's weights 0.12 of their movement away from an fp32 learner's, beyond a 10% higher learning
+    rate's 0.11 (0.07 with ``baddbmm``, 0.09 this way; H100, docs/benchmarks.md)."""
     out = w.shape[-1]
     p = torch.bmm(h, w).view(n, s, -1, out)
     return ((p if p.dtype == b.dtype else p.to(b.dtype)) + b.unsqueeze(1)).view(n * s, -1, out)
@@ -99,8 +100,8 @@ class StackedActorCritic:
         self.num_arms = K = num_arms
         self.hidden_dtype = hidden_dtype
         """dtype of the hidden layers' matmuls (bfloat16 for ``learner_precision="bf16"``, whose bias adds and
-        activations run in fp32); the output layers (the actor's mean, the value), the
-        parameters and everything after are fp32."""
+        activations run in fp32); the output layers (the actor's mean, the value), the parameters and
+        everything after are fp32."""
         self.num_actions = num_actions
         self.cfg = cfg
         self.device = dev = device

@@ -483,7 +483,7 @@ def _matmul_dtypes():
 
 
 def _bf16_against_fp32(device: str = "cpu", graphs: bool = False, compile: bool = False) -> None:
-    """learner_precision="bf16": the hidden layers' matmuls run in bfloat16 (their output layers' in fp32), the means,
+    """learner_precision="bf16": the hidden layers' matmuls run in bfloat16 (the output layers' in fp32), the means,
     values, parameters and Adam stay fp32, the padding stays exactly zero; three arms on changing slots with
     the bank's own sampling end nearer the fp32 run than a run with a 10% higher learning rate does (Adam's
     normalised steps turn bf16's rounding into weight differences of ~4% of how far the weights moved on the
