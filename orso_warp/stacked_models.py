@@ -76,8 +76,8 @@ def affine(h: torch.Tensor, w: torch.Tensor, b: torch.Tensor, n: int, s: int) ->
     """One layer's ``h @ w + b`` over n matrices of s row chunks each: h (n * s, rows, in'), w (n * s, in', out')
     in the layer's dtype, b (n, 1, out') in fp32, broadcast over each matrix's chunks; the result in fp32.
 
-    A ``bmm``, then the bias: compiled, Inductor fuses the add into the activation's kernel (fused ``add_elu``
-    kernels in the update's profile, docs/benchmarks.md), where ``baddbmm`` would first copy the bias into its
+    A ``bmm``, then the bias: compiled, Inductor fuses the add into the activation's kernel (``add_elu`` kernels
+    in the update's profile at a6a69b7, docs/benchmarks.md), where ``baddbmm`` would first copy the bias into its
     whole output, one more pass over the layer's largest tensor. A bf16 product gets the fp32 bias in fp32, as
     ``baddbmm``'s epilogue adds it: the bf16 product plus a bias rounded to bf16, rounded again, moved a compiled
     bf16 learner's weights 0.12 of their movement away from an fp32 learner's, beyond a 10% higher learning

@@ -10,7 +10,6 @@ rates, clipping, Adam) is computed independently by each side and compared.
 
 from __future__ import annotations
 
-import contextlib
 import math
 
 import pytest
@@ -167,45 +166,55 @@ def _run_parity(
     return stock, batched
 
 
-def _recorded_matmuls(monkeypatch, chunked: bool, split_matrices: int = stacked_models.SPLIT_MATRICES,
-                      min_rows: int = 8) -> list[int]:
-    """The batch sizes of the ``bmm`` calls made with gradients on (the update's), appended to as they run.
-    With ``chunked``, the update's forward cuts its matmuls' rows into chunks at the test's small sizes
-    (``stacked_models.SPLIT_MIN_ROWS`` lowered to ``min_rows``) as it does a GPU training's 24576-row
-    minibatches, up to ``split_matrices`` matrices a matmul."""
-    sizes: list[int] = []
+def _recorded_bmm(monkeypatch) -> list[tuple[bool, int, torch.dtype]]:
+    """(gradients on, matrices, input dtype) of every ``torch.bmm`` call (the bank's MLPs make one a layer),
+    appended to as they run."""
+    calls: list[tuple[bool, int, torch.dtype]] = []
     bmm = torch.bmm
 
     def recording_bmm(h, w, *args, **kwargs):
-        if torch.is_grad_enabled():
-            sizes.append(h.shape[0])
+        calls.append((torch.is_grad_enabled(), h.shape[0], h.dtype))
         return bmm(h, w, *args, **kwargs)
 
     monkeypatch.setattr(torch, "bmm", recording_bmm)
+    return calls
+
+
+def _recorded_matmuls(monkeypatch, chunked: bool, split_matrices: int = stacked_models.SPLIT_MATRICES,
+                      min_rows: int = 8) -> list[tuple[bool, int, torch.dtype]]:
+    """``_recorded_bmm``'s calls; with ``chunked``, the update's forward cuts its matmuls' rows into chunks at
+    the test's small sizes (``stacked_models.SPLIT_MIN_ROWS`` lowered to ``min_rows``) as it does a GPU
+    training's 24576-row minibatches, up to ``split_matrices`` matrices a matmul."""
+    calls = _recorded_bmm(monkeypatch)
     if chunked:
         monkeypatch.setattr(stacked_models, "SPLIT_MIN_ROWS", min_rows)
         monkeypatch.setattr(stacked_models, "SPLIT_MATRICES", split_matrices)
-    return sizes
+    return calls
+
+
+def _update_matmul_sizes(calls: list[tuple[bool, int, torch.dtype]]) -> set[int]:
+    """The matrix counts of the recorded ``bmm`` calls made with gradients on (the update's)."""
+    return {n for grad, n, _ in calls if grad}
 
 
 @pytest.mark.parametrize("chunked", [False, True])
 def test_parity_one_arm(monkeypatch, chunked):
-    sizes = _recorded_matmuls(monkeypatch, chunked)
+    calls = _recorded_matmuls(monkeypatch, chunked)
     _run_parity(1, [_slices((0, N))] * 3, monkeypatch)
     # one arm's pair: 2 matrices of 128 rows, or each cut into 16 chunks of 8 rows (32 matrices)
-    assert set(sizes) == ({32} if chunked else {2})
+    assert _update_matmul_sizes(calls) == ({32} if chunked else {2})
 
 
 @pytest.mark.parametrize("chunked", [False, True])
 def test_parity_uneven_arms(monkeypatch, chunked):
-    sizes = _recorded_matmuls(monkeypatch, chunked, split_matrices=64, min_rows=2)
+    calls = _recorded_matmuls(monkeypatch, chunked, split_matrices=64, min_rows=2)
     if chunked:  # blocks of an even row count (22), so they can be cut in 2
         monkeypatch.setattr(slot_storage, "BLOCKS_PER_ARM", 2)
     stock, batched = _run_parity(3, [_slices((0, 10), (10, 32), (32, 64))] * 3, monkeypatch)
     # the blocks' pairs: 28 matrices (enough for SPLIT_MATRICES' 32), or 16 (fewer than 64's half) each cut in 2
     st = batched.storage
     assert (st.num_update_blocks, st.update_block) == ((8, 22) if chunked else (14, 11))
-    assert set(sizes) == ({32} if chunked else {28})
+    assert _update_matmul_sizes(calls) == ({32} if chunked else {28})
     # the adaptive schedule actually moved the learning rates
     assert any(learner.learning_rate != 1e-3 for learner in stock.learners)
 
@@ -465,23 +474,6 @@ def test_cuda_graphs_match_eager():
     _assert_runs_close(runs, states, rtol=1e-4, atol=1e-5)
 
 
-@contextlib.contextmanager
-def _matmul_dtypes():
-    """Records the dtype of every batched matmul's input while the block runs (``torch.bmm``, which the
-    bank's MLPs call once a layer)."""
-    seen, bmm = [], torch.bmm
-
-    def recording(h: torch.Tensor, w: torch.Tensor, *args, **kwargs) -> torch.Tensor:
-        seen.append(h.dtype)
-        return bmm(h, w, *args, **kwargs)
-
-    torch.bmm = recording
-    try:
-        yield seen
-    finally:
-        torch.bmm = bmm
-
-
 def _bf16_against_fp32(device: str = "cpu", graphs: bool = False, compile: bool = False) -> None:
     """learner_precision="bf16": the hidden layers' matmuls run in bfloat16 (the output layers' in fp32), the means,
     values, parameters and Adam stay fp32, the padding stays exactly zero; three arms on changing slots with
@@ -495,8 +487,10 @@ def _bf16_against_fp32(device: str = "cpu", graphs: bool = False, compile: bool 
         m = batched.models
         flats["init"] = m.flat.detach().clone()
         # (not under compile, where Dynamo would trace the recording hook; under graphs the captures record)
-        with contextlib.nullcontext([]) if compile else _matmul_dtypes() as dtypes:
+        with pytest.MonkeyPatch.context() as mp:
+            calls = [] if compile else _recorded_bmm(mp)
             runs[label] = _own_sampling_run(batched, allocations, seed=5)
+        dtypes = [dtype for _, _, dtype in calls]
         flats[label] = m.flat.detach().clone()
         if not compile:  # (every forward: its hidden layers' matmuls in the precision's dtype, the output's in fp32)
             half, full = dtypes.count(torch.bfloat16), dtypes.count(torch.float32)
